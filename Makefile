@@ -1,0 +1,37 @@
+# egograph: every set-up step for a fresh machine lives here (idempotent).
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+DEMO_OUT ?= out/demo
+
+.PHONY: setup sysdeps venv demo test bench clean
+
+sysdeps:  ## system libraries the wheels need (open3d: libusb, GL, OpenMP)
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! ldconfig -p | grep -q libGL.so.1 || ! ldconfig -p | grep -q libgomp.so.1; then \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 libgl1 libgomp1 >/dev/null; \
+	fi
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+$(VENV)/.installed: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+venv: $(VENV)/.installed
+
+setup: sysdeps venv
+
+demo: setup  ## synthetic apartment -> track -> evaluate -> pictures, under out/demo
+	$(BIN)/python -m egograph.demo --out $(DEMO_OUT)
+
+test: setup  ## the test suite (exit code 5, no tests collected, is a failure)
+	$(BIN)/python -m pytest -q tests
+
+bench: setup
+	$(BIN)/python -m egograph.cli bench --suite configs/bench/default.toml
+
+clean:
+	rm -rf out runs .pytest_cache

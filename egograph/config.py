@@ -1,0 +1,194 @@
+"""Typed configuration, loaded from ``configs/*.toml``.
+
+Each TOML table maps to one dataclass below; every threshold has a name and a
+default (the paper's value where the paper gives one, see ``docs/config.md``).
+Unknown keys are errors, so a typo never silently falls back to a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from egograph.errors import ConfigError
+
+
+@dataclass
+class MaskFilterConfig:
+    min_area_px: int = 100  # masks smaller than this are ignored
+    border_margin_px: int = 2  # a mask within this many px of the border "touches" it
+    drop_border_masks: bool = False  # drop border-touching masks (else: keep, flagged)
+    min_depth_m: float = 0.05
+    max_depth_m: float = 10.0
+    min_valid_depth_fraction: float = 0.3  # of the mask's pixels
+    ignore_hand_pixels: bool = True
+
+
+@dataclass
+class LiftingConfig:
+    voxel_size_m: float = 0.01  # voxel downsampling of lifted points (Eq. 3)
+    max_points_per_detection: int = 2000
+    outlier_quantile: float = 0.02  # PCA box: trim this quantile at each end per axis
+    depth_edge_threshold_m: float = 0.05  # drop mask pixels at depth discontinuities
+    min_extent_m: float = 0.005  # floor on box side lengths (degenerate clouds)
+
+
+@dataclass
+class MotionConfig:
+    """Eq. 1-2."""
+
+    enabled: bool = True
+    grid_size: int = 60  # N
+    window: int = 10  # Delta t
+    tau_m: float = 0.1  # tau_m, metres summed over the window
+    tau_d: float = 0.1  # tau_d, |mean unit direction|
+    max_point_depth_m: float = 1.0  # only points within 1 m of the camera
+    mode: str = "causal"  # "causal" (trailing window, online) or "lookahead" (offline, as in the paper)
+    tracker: str = "lk"  # "lk" (OpenCV pyramidal Lucas-Kanade) or "cotracker3"
+    cotracker_checkpoint: str = ""  # local path, for tracker = "cotracker3"
+    lk_win_size: int = 21
+    lk_max_level: int = 3
+    fb_threshold_px: float = 1.0  # forward-backward check
+    min_points_per_mask: int = 1
+
+
+@dataclass
+class AppearanceConfig:
+    embedder: str = "mobilenetv2"  # "mobilenetv2" (learned, onnxruntime) or "histhog" (light fallback)
+    onnx_cache: str = "~/.cache/egograph/mobilenetv2.onnx"
+    crop_size: int = 112
+    alpha: float = 0.9  # q = alpha q_old + (1 - alpha) q_new
+
+
+@dataclass
+class AssociationConfig:
+    """Eq. 4: c_ij = l_iou (1 - IoU) + l_chamfer Chamfer + l_feat (1 - s)."""
+
+    lambda_iou: float = 1.0
+    lambda_chamfer: float = 2.0  # per metre of symmetric mean Chamfer distance
+    lambda_feat: float = 0.5
+    max_cost: float = 1.6  # pairs above this cost are never assigned
+    gate_center_m: float = 1.0  # candidate pairs need centres closer than this (plus box radii)
+    chamfer_samples: int = 256  # bounded point samples per cloud for Chamfer
+
+
+@dataclass
+class TrackerConfig:
+    """Eq. 5-6 and track bookkeeping."""
+
+    max_points_per_track: int = 20000
+    merge: bool = True
+    merge_voxel_size_m: float = 0.03  # voxels V(P) of Eq. 6
+    merge_tau: float = 0.3  # tau of Eq. 6
+    merge_every: int = 1  # frames between merge checks
+    moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
+
+
+@dataclass
+class BackendConfig:
+    trusted_poses: bool = True  # cameras are constants (online / offline without camera refinement)
+    robust_kernel: str = "huber"  # "huber" | "cauchy" | "none"
+    robust_k: float = 1.345
+    camera_prior_sigma_t: float = 0.02  # metres, input trajectory prior (online-slam / offline)
+    camera_prior_sigma_r: float = 0.01  # radians
+    odometry_sigma_t: float = 0.005  # metres per frame, relative-pose (odometry) factors
+    odometry_sigma_r: float = 0.002
+    motion_sigma_t: float = 0.05  # random walk of moving objects, metres per sqrt(second)
+    motion_sigma_r: float = 0.5  # radians per sqrt(second)
+    fusion_sigma: float = 1e-3  # tight Between for landmark fusion
+    lag_frames: int = 60  # window of the fixed-lag smoother (online-slam)
+    static_obs_every: int = 1  # add a factor for a still static object every k-th observation
+    relinearize_threshold: float = 0.01
+    covariances: bool = True
+    optimize_cameras_offline: bool = False
+
+
+@dataclass
+class PipelineConfig:
+    mode: str = "online"  # "heuristic" | "online" | "online-slam" | "offline"
+    variant: str = "dense"  # "dense" | "sparse"
+    mask_dir: str = "masks"
+    seed: int = 0
+    write_points: bool = True
+
+
+@dataclass
+class Config:
+    pipeline: PipelineConfig = field(default_factory=PipelineConfig)
+    mask_filter: MaskFilterConfig = field(default_factory=MaskFilterConfig)
+    lifting: LiftingConfig = field(default_factory=LiftingConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    backend: BackendConfig = field(default_factory=BackendConfig)
+    extra: dict[str, Any] = field(default_factory=dict)  # tables owned by optional variants (e.g. [sparse])
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        extra = d.pop("extra")
+        d.update(extra)
+        return d
+
+
+def _build(cls, table: dict[str, Any], where: str):
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(table) - set(names))
+    if unknown:
+        raise ConfigError(f"[{where}] unknown key(s): {', '.join(unknown)}")
+    kwargs = {}
+    for k, v in table.items():
+        default = getattr(cls(), k)
+        if isinstance(default, bool) and not isinstance(v, bool):
+            raise ConfigError(f"[{where}] {k} must be true or false, got {v!r}")
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"[{where}] {k} must be a number, got {v!r}")
+            v = type(default)(v) if isinstance(default, float) or float(v).is_integer() else v
+        if isinstance(default, str) and not isinstance(v, str):
+            raise ConfigError(f"[{where}] {k} must be a string, got {v!r}")
+        kwargs[k] = v
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict[str, Any]) -> Config:
+    sections = {f.name: f for f in dataclasses.fields(Config) if f.name != "extra"}
+    kwargs: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
+    for key, table in data.items():
+        if key in sections:
+            if not isinstance(table, dict):
+                raise ConfigError(f"[{key}] must be a table")
+            kwargs[key] = _build(sections[key].default_factory, table, key)  # type: ignore[misc]
+        else:
+            extra[key] = table
+    return Config(**kwargs, extra=extra)
+
+
+def load_config(path: str | Path | None = None, overrides: dict[str, Any] | None = None) -> Config:
+    """Load a TOML config (``None``: the built-in defaults), then apply
+    ``overrides`` of the form ``{"section.key": value}``."""
+    data: dict[str, Any] = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"{p}: config file does not exist")
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{p}: invalid TOML ({e})") from None
+    for dotted, value in (overrides or {}).items():
+        section, _, key = dotted.partition(".")
+        if not key:
+            raise ConfigError(f"override {dotted!r} must be section.key")
+        data.setdefault(section, {})[key] = value
+    return config_from_dict(data)
+
+
+def dump_config(cfg: Config) -> str:
+    import tomli_w
+
+    return tomli_w.dumps(cfg.to_dict())

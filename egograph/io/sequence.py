@@ -1,0 +1,604 @@
+"""The egograph sequence folder format: a streaming reader and a writer.
+
+The layout is documented in ``docs/format.md``. Every reader of real data
+(ADT, Aria MPS) and the synthetic generator write this format; every tool
+reads it. Frames are loaded lazily, one at a time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from egograph.errors import InputError
+from egograph.geometry import is_valid_pose, matrix_to_quat_wxyz, pose_from_tq
+from egograph.types import (
+    CameraIntrinsics,
+    Frame,
+    GroundTruthFrame,
+    Instance,
+    Interaction,
+    OrientedBox,
+)
+
+FORMAT_NAME = "egograph-sequence"
+FORMAT_VERSION = 1
+DEPTH_SCALE_MM = 1000.0
+
+
+def frame_name(index: int) -> str:
+    return f"{index:06d}"
+
+
+# --------------------------------------------------------------------------- timestamps
+
+
+def format_timestamp_ns(ns: int) -> str:
+    """Seconds with exactly nine decimals, written from the integer (no float)."""
+    ns = int(ns)
+    sign = "-" if ns < 0 else ""
+    ns = abs(ns)
+    return f"{sign}{ns // 1_000_000_000}.{ns % 1_000_000_000:09d}"
+
+
+def parse_timestamp_ns(text: str) -> int:
+    """Inverse of :func:`format_timestamp_ns`; also accepts any decimal seconds."""
+    text = text.strip()
+    neg = text.startswith("-")
+    if neg:
+        text = text[1:]
+    whole, _, frac = text.partition(".")
+    if not whole.isdigit() or (frac and not frac.isdigit()):
+        raise ValueError(f"not a timestamp in seconds: {text!r}")
+    frac = (frac + "000000000")[:9]
+    ns = int(whole) * 1_000_000_000 + int(frac)
+    return -ns if neg else ns
+
+
+# --------------------------------------------------------------------------- poses.txt (TUM)
+
+
+def write_tum_line(timestamp_ns: int, T: np.ndarray) -> str:
+    q = matrix_to_quat_wxyz(T[:3, :3])
+    t = T[:3, 3]
+    vals = [t[0], t[1], t[2], q[1], q[2], q[3], q[0]]
+    return format_timestamp_ns(timestamp_ns) + " " + " ".join(f"{v:.9f}" for v in vals)
+
+
+def read_poses_file(path: Path, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Read a TUM file ``timestamp tx ty tz qx qy qz qw`` (seconds) into
+    ``(timestamps_ns (N,), T_world_camera (N, 4, 4))``.
+
+    With ``check``, every pose must be finite and its quaternion of unit norm,
+    and timestamps strictly increasing; the error names the line (= frame).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("file is missing", path)
+    stamps: list[int] = []
+    poses: list[np.ndarray] = []
+    with open(path) as f:
+        for lineno, line in enumerate(f, start=1):
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            parts = s.replace(",", " ").split()
+            frame = len(stamps)
+            if len(parts) != 8:
+                raise InputError(
+                    f"line {lineno}: expected 8 values (timestamp tx ty tz qx qy qz qw), got {len(parts)}",
+                    path,
+                    frame,
+                )
+            try:
+                ts = parse_timestamp_ns(parts[0])
+                vals = np.array([float(v) for v in parts[1:]], dtype=np.float64)
+            except ValueError as e:
+                raise InputError(f"line {lineno}: {e}", path, frame) from None
+            if check:
+                if not np.all(np.isfinite(vals)):
+                    raise InputError(f"line {lineno}: pose has non-finite values", path, frame)
+                qn = np.linalg.norm(vals[3:])
+                if abs(qn - 1.0) > 1e-3:
+                    raise InputError(
+                        f"line {lineno}: quaternion norm {qn:.6f} is not 1 (rotation not orthonormal)",
+                        path,
+                        frame,
+                    )
+                if stamps and ts <= stamps[-1]:
+                    raise InputError(
+                        f"line {lineno}: timestamp {parts[0]} is not after the previous one "
+                        "(timestamps must increase strictly)",
+                        path,
+                        frame,
+                    )
+            q = vals[3:] / max(np.linalg.norm(vals[3:]), 1e-300)
+            stamps.append(ts)
+            poses.append(pose_from_tq(vals[:3], np.array([q[3], q[0], q[1], q[2]])))
+    if not poses:
+        raise InputError("no poses in file", path)
+    return np.array(stamps, dtype=np.int64), np.stack(poses)
+
+
+# --------------------------------------------------------------------------- images
+
+
+def _imread(path: Path, frame: int, flags: int) -> np.ndarray:
+    if not path.is_file():
+        raise InputError("file is missing", path, frame)
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        raise InputError("cannot decode image (corrupt or truncated file)", path, frame)
+    return img
+
+
+def _npyread(path: Path, frame: int) -> np.ndarray:
+    if not path.is_file():
+        raise InputError("file is missing", path, frame)
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as e:  # numpy raises ValueError/OSError/EOFError for bad files
+        raise InputError(f"cannot read .npy ({type(e).__name__}: {e})", path, frame) from None
+
+
+def _imwrite(path: Path, img: np.ndarray) -> None:
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"could not write {path}")
+
+
+def _find(folder: Path, stem: str, exts: tuple[str, ...]) -> Path | None:
+    for ext in exts:
+        p = folder / f"{stem}{ext}"
+        if p.is_file():
+            return p
+    return None
+
+
+# --------------------------------------------------------------------------- boxes
+
+
+def box_to_json(instance_id: int, box: OrientedBox) -> dict:
+    return {
+        "id": int(instance_id),
+        "center": [round(float(v), 9) for v in box.center],
+        "quat_wxyz": [round(float(v), 9) for v in matrix_to_quat_wxyz(box.rotation)],
+        "extent": [round(float(v), 9) for v in box.extent],
+    }
+
+
+def box_from_json(d: dict) -> tuple[int, OrientedBox]:
+    T = pose_from_tq(np.array(d["center"], float), np.array(d["quat_wxyz"], float))
+    return int(d["id"]), OrientedBox.from_pose(T, np.array(d["extent"], float))
+
+
+def _boxes_equal(a: OrientedBox, b: OrientedBox) -> bool:
+    return (
+        np.array_equal(a.center, b.center)
+        and np.array_equal(a.rotation, b.rotation)
+        and np.array_equal(a.extent, b.extent)
+    )
+
+
+# --------------------------------------------------------------------------- ground truth
+
+
+@dataclass
+class GroundTruth:
+    """All ground truth of a sequence. Boxes are stored delta-encoded on disk
+    (a line lists only boxes that changed) and expanded here per frame."""
+
+    instances: dict[int, Instance]
+    interactions: list[Interaction]
+    frames: list[GroundTruthFrame]
+    poses: np.ndarray | None  # clean T_world_camera (N,4,4), when the input poses are degraded
+
+    def frame(self, index: int) -> GroundTruthFrame:
+        return self.frames[index]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def is_held(self, instance_id: int, frame: int) -> bool:
+        return any(
+            it.instance_id == instance_id and it.start_frame <= frame <= it.end_frame
+            for it in self.interactions
+        )
+
+    def visible_up_to(self, index: int) -> set[int]:
+        seen: set[int] = set()
+        for f in self.frames[: index + 1]:
+            seen.update(k for k, v in f.visible.items() if v > 0)
+        return seen
+
+
+def read_ground_truth(root: Path) -> GroundTruth | None:
+    gt = Path(root) / "gt"
+    if not gt.is_dir():
+        return None
+    instances: dict[int, Instance] = {}
+    p = gt / "instances.json"
+    if p.is_file():
+        try:
+            for d in json.loads(p.read_text()):
+                inst = Instance(
+                    id=int(d["id"]),
+                    name=str(d.get("name", "")),
+                    category=str(d.get("category", "")),
+                    motion_type=d.get("motion_type", "static"),
+                    source_id=d.get("source_id"),
+                )
+                instances[inst.id] = inst
+        except (ValueError, KeyError, TypeError) as e:
+            raise InputError(f"bad instances file ({e})", p) from None
+    interactions: list[Interaction] = []
+    p = gt / "interactions.json"
+    if p.is_file():
+        try:
+            interactions = [Interaction(**d) for d in json.loads(p.read_text())]
+        except (ValueError, TypeError) as e:
+            raise InputError(f"bad interactions file ({e})", p) from None
+    frames: list[GroundTruthFrame] = []
+    p = gt / "boxes.jsonl"
+    if p.is_file():
+        current: dict[int, OrientedBox] = {}
+        with open(p) as f:
+            for lineno, line in enumerate(f, start=1):
+                if not line.strip():
+                    continue
+                try:
+                    d = json.loads(line)
+                    for bd in d.get("boxes", []):
+                        iid, box = box_from_json(bd)
+                        current[iid] = box
+                    for iid in d.get("removed", []):
+                        current.pop(int(iid), None)
+                    visible = {int(k): int(v) for k, v in d.get("visible", {}).items()}
+                    frames.append(
+                        GroundTruthFrame(
+                            index=int(d["frame"]),
+                            timestamp_ns=int(d["timestamp_ns"]),
+                            boxes=dict(current),
+                            visible=visible,
+                        )
+                    )
+                except (ValueError, KeyError, TypeError) as e:
+                    raise InputError(f"line {lineno}: bad ground-truth box line ({e})", p, len(frames)) from None
+    poses = None
+    if (gt / "poses.txt").is_file():
+        _, poses = read_poses_file(gt / "poses.txt")
+    return GroundTruth(instances=instances, interactions=interactions, frames=frames, poses=poses)
+
+
+# --------------------------------------------------------------------------- reader
+
+
+class Sequence:
+    """A sequence folder opened for reading. Metadata, intrinsics and poses are
+    read (and checked) at open; images are read lazily per frame.
+
+    ``mask_dir`` selects which masks the tracker reads (``masks`` by default;
+    the synthetic generator also writes ``masks_pred`` for the sparse setting).
+    """
+
+    def __init__(self, root: str | Path, mask_dir: str = "masks"):
+        self.root = Path(root)
+        if not self.root.is_dir():
+            raise InputError("sequence folder does not exist", self.root)
+        meta_p = self.root / "meta.json"
+        if not meta_p.is_file():
+            raise InputError("file is missing (not an egograph sequence folder?)", meta_p)
+        try:
+            self.meta = json.loads(meta_p.read_text())
+        except ValueError as e:
+            raise InputError(f"not valid JSON ({e})", meta_p) from None
+        if self.meta.get("format") != FORMAT_NAME:
+            raise InputError(f"'format' is {self.meta.get('format')!r}, expected {FORMAT_NAME!r}", meta_p)
+        intr_p = self.root / "intrinsics.json"
+        if not intr_p.is_file():
+            raise InputError("file is missing", intr_p)
+        try:
+            self.intrinsics = CameraIntrinsics.from_dict(json.loads(intr_p.read_text()))
+        except (ValueError, KeyError, TypeError) as e:
+            raise InputError(f"bad intrinsics ({e})", intr_p) from None
+        if self.intrinsics.model != "pinhole":
+            raise InputError(f"camera model {self.intrinsics.model!r}: only rectified 'pinhole' images are supported", intr_p)
+        if self.intrinsics.width <= 0 or self.intrinsics.height <= 0 or self.intrinsics.fx <= 0 or self.intrinsics.fy <= 0:
+            raise InputError("intrinsics must have positive width, height, fx, fy", intr_p)
+        self.timestamps_ns, self.poses = read_poses_file(self.root / "poses.txt")
+        n_meta = self.meta.get("num_frames")
+        if n_meta is not None and int(n_meta) != len(self.poses):
+            raise InputError(
+                f"meta.json says {n_meta} frames but poses.txt has {len(self.poses)}",
+                self.root / "poses.txt",
+            )
+        self.mask_dir = mask_dir
+        self._gt: GroundTruth | None | bool = False
+
+    @property
+    def name(self) -> str:
+        return str(self.meta.get("name", self.root.name))
+
+    @property
+    def fps(self) -> float:
+        return float(self.meta.get("fps", 30.0))
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def has(self, folder: str) -> bool:
+        return (self.root / folder).is_dir()
+
+    def ground_truth(self) -> GroundTruth | None:
+        if self._gt is False:
+            self._gt = read_ground_truth(self.root)
+        return self._gt  # type: ignore[return-value]
+
+    def _check_size(self, arr: np.ndarray, path: Path, index: int) -> None:
+        h, w = arr.shape[:2]
+        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
+            raise InputError(
+                f"image is {w}x{h} but intrinsics.json says {self.intrinsics.width}x{self.intrinsics.height}",
+                path,
+                index,
+            )
+
+    def read_rgb(self, index: int) -> np.ndarray:
+        p = _find(self.root / "rgb", frame_name(index), (".png", ".jpg"))
+        if p is None:
+            raise InputError("file is missing", self.root / "rgb" / f"{frame_name(index)}.png", index)
+        img = _imread(p, index, cv2.IMREAD_COLOR)
+        self._check_size(img, p, index)
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def read_depth(self, index: int) -> np.ndarray | None:
+        folder = self.root / "depth"
+        if not folder.is_dir():
+            return None
+        p = _find(folder, frame_name(index), (".png", ".npy"))
+        if p is None:
+            raise InputError("file is missing", folder / f"{frame_name(index)}.png", index)
+        if p.suffix == ".png":
+            raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+            if raw.dtype != np.uint16 or raw.ndim != 2:
+                raise InputError(f"depth PNG must be single-channel uint16 millimetres, got {raw.dtype} {raw.shape}", p, index)
+            depth = raw.astype(np.float32) / np.float32(DEPTH_SCALE_MM)
+        else:
+            depth = _npyread(p, index)
+            if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
+                raise InputError(f"depth .npy must be a 2D float array in metres, got {depth.dtype} {depth.shape}", p, index)
+            depth = depth.astype(np.float32, copy=False)
+        self._check_size(depth, p, index)
+        return depth
+
+    def read_mask(self, index: int, folder_name: str | None = None) -> np.ndarray | None:
+        folder = self.root / (folder_name or self.mask_dir)
+        if not folder.is_dir():
+            return None
+        p = _find(folder, frame_name(index), (".png", ".npy"))
+        if p is None:
+            raise InputError("file is missing", folder / f"{frame_name(index)}.png", index)
+        if p.suffix == ".png":
+            raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+            if raw.ndim != 2 or raw.dtype not in (np.uint8, np.uint16):
+                raise InputError(f"mask PNG must be single-channel uint8/uint16 ids, got {raw.dtype} {raw.shape}", p, index)
+        else:
+            raw = _npyread(p, index)
+            if raw.ndim != 2 or not np.issubdtype(raw.dtype, np.integer):
+                raise InputError(f"mask .npy must be a 2D integer array, got {raw.dtype} {raw.shape}", p, index)
+        self._check_size(raw, p, index)
+        return raw.astype(np.int32)
+
+    def read_hand_mask(self, index: int) -> np.ndarray | None:
+        folder = self.root / "hands"
+        if not folder.is_dir():
+            return None
+        p = folder / f"{frame_name(index)}.png"
+        raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+        if raw.ndim != 2:
+            raise InputError(f"hand mask must be single-channel, got shape {raw.shape}", p, index)
+        self._check_size(raw, p, index)
+        return raw.astype(np.uint8)
+
+    def read_points(self, index: int) -> np.ndarray | None:
+        folder = self.root / "points"
+        if not folder.is_dir():
+            return None
+        p = folder / f"{frame_name(index)}.npy"
+        pts = _npyread(p, index)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise InputError(f"sparse points must be (N, 3), got {pts.shape}", p, index)
+        return pts.astype(np.float32, copy=False)
+
+    def frame(self, index: int) -> Frame:
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        T = self.poses[index]
+        reason = is_valid_pose(T)
+        if reason:
+            raise InputError(reason, self.root / "poses.txt", index)
+        return Frame(
+            index=index,
+            timestamp_ns=int(self.timestamps_ns[index]),
+            rgb=self.read_rgb(index),
+            T_world_camera=T,
+            intrinsics=self.intrinsics,
+            depth=self.read_depth(index),
+            mask=self.read_mask(index),
+            hand_mask=self.read_hand_mask(index),
+            points_world=self.read_points(index),
+        )
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(len(self)):
+            yield self.frame(i)
+
+    def frames(self, start: int = 0, stop: int | None = None) -> Iterator[Frame]:
+        stop = len(self) if stop is None else min(stop, len(self))
+        for i in range(start, stop):
+            yield self.frame(i)
+
+
+def open_sequence(root: str | Path, mask_dir: str = "masks") -> Sequence:
+    return Sequence(root, mask_dir=mask_dir)
+
+
+# --------------------------------------------------------------------------- writer
+
+
+class SequenceWriter:
+    """Writes a sequence folder frame by frame (streaming: nothing accumulates
+    but the previous GT boxes, for delta encoding). Call :meth:`close` (or use
+    it as a context manager) to write ``meta.json`` last: a folder without
+    ``meta.json`` is an unfinished write.
+
+    ``depth_format``: ``"png_mm"`` (uint16 millimetres, default) or ``"npy"``
+    (float32 metres). Masks are written as uint16 PNG when ids fit, else .npy.
+    """
+
+    def __init__(
+        self,
+        root: str | Path,
+        intrinsics: CameraIntrinsics,
+        name: str | None = None,
+        fps: float = 30.0,
+        source: str = "",
+        depth_format: str = "png_mm",
+        extra_meta: dict | None = None,
+    ):
+        self.root = Path(root)
+        self.root.mkdir(parents=True, exist_ok=True)
+        meta = self.root / "meta.json"
+        if meta.exists():
+            meta.unlink()
+        self.intrinsics = intrinsics
+        self.name = name or self.root.name
+        self.fps = fps
+        self.source = source
+        self.depth_format = depth_format
+        self.extra_meta = dict(extra_meta or {})
+        (self.root / "intrinsics.json").write_text(json.dumps(intrinsics.to_dict(), indent=2) + "\n")
+        self._poses = open(self.root / "poses.txt", "w")
+        self._poses.write("# timestamp tx ty tz qx qy qz qw  (T_world_camera, seconds, metres)\n")
+        self._gt_poses = None
+        self._boxes = None
+        self._prev_boxes: dict[int, OrientedBox] = {}
+        self.num_frames = 0
+
+    def _dir(self, name: str) -> Path:
+        d = self.root / name
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+
+    def write_frame(
+        self,
+        frame: Frame,
+        gt: GroundTruthFrame | None = None,
+        gt_pose: np.ndarray | None = None,
+        pred_mask: np.ndarray | None = None,
+    ) -> None:
+        if frame.index != self.num_frames:
+            raise ValueError(f"frames must be written in order: got {frame.index}, expected {self.num_frames}")
+        stem = frame_name(frame.index)
+        _imwrite(self._dir("rgb") / f"{stem}.png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+        if frame.depth is not None:
+            if self.depth_format == "png_mm":
+                d = np.nan_to_num(frame.depth, nan=0.0, posinf=0.0, neginf=0.0)
+                mm = np.clip(np.round(d * DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
+                _imwrite(self._dir("depth") / f"{stem}.png", mm)
+            else:
+                np.save(self._dir("depth") / f"{stem}.npy", frame.depth.astype(np.float32))
+        for folder, m in (("masks", frame.mask), ("masks_pred", pred_mask)):
+            if m is None:
+                continue
+            if m.min(initial=0) >= 0 and m.max(initial=0) <= 65535:
+                _imwrite(self._dir(folder) / f"{stem}.png", m.astype(np.uint16))
+            else:
+                np.save(self._dir(folder) / f"{stem}.npy", m.astype(np.int32))
+        if frame.hand_mask is not None:
+            _imwrite(self._dir("hands") / f"{stem}.png", frame.hand_mask.astype(np.uint8))
+        if frame.points_world is not None:
+            np.save(self._dir("points") / f"{stem}.npy", np.asarray(frame.points_world, np.float32))
+        self._poses.write(write_tum_line(frame.timestamp_ns, frame.T_world_camera) + "\n")
+        if gt_pose is not None:
+            if self._gt_poses is None:
+                if self.num_frames:
+                    raise ValueError("gt_pose must be given for every frame or none")
+                self._gt_poses = open(self._dir("gt") / "poses.txt", "w")
+                self._gt_poses.write("# timestamp tx ty tz qx qy qz qw  (clean T_world_camera)\n")
+            self._gt_poses.write(write_tum_line(frame.timestamp_ns, gt_pose) + "\n")
+        if gt is not None:
+            if self._boxes is None:
+                self._boxes = open(self._dir("gt") / "boxes.jsonl", "w")
+            changed = [
+                box_to_json(i, b)
+                for i, b in sorted(gt.boxes.items())
+                if i not in self._prev_boxes or not _boxes_equal(self._prev_boxes[i], b)
+            ]
+            removed = sorted(i for i in self._prev_boxes if i not in gt.boxes)
+            line = {
+                "frame": frame.index,
+                "timestamp_ns": int(frame.timestamp_ns),
+                "boxes": changed,
+                "visible": {str(k): int(v) for k, v in sorted(gt.visible.items())},
+            }
+            if removed:
+                line["removed"] = removed
+            self._boxes.write(json.dumps(line, separators=(",", ":")) + "\n")
+            # keep what a reader would reconstruct (rounded), so deltas compare like for like
+            self._prev_boxes = {i: box_from_json(box_to_json(i, b))[1] for i, b in gt.boxes.items()}
+        self.num_frames += 1
+
+    def write_instances(self, instances: list[Instance]) -> None:
+        data = [
+            {
+                "id": int(i.id),
+                "name": i.name,
+                "category": i.category,
+                "motion_type": i.motion_type,
+                **({"source_id": i.source_id} if i.source_id is not None else {}),
+            }
+            for i in sorted(instances, key=lambda x: x.id)
+        ]
+        (self._dir("gt") / "instances.json").write_text(json.dumps(data, indent=1) + "\n")
+
+    def write_interactions(self, interactions: list[Interaction]) -> None:
+        data = [
+            {"instance_id": int(i.instance_id), "start_frame": int(i.start_frame), "end_frame": int(i.end_frame), "hand": i.hand}
+            for i in interactions
+        ]
+        (self._dir("gt") / "interactions.json").write_text(json.dumps(data, indent=1) + "\n")
+
+    def close(self) -> None:
+        for f in (self._poses, self._gt_poses, self._boxes):
+            if f is not None:
+                f.close()
+        meta = {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "name": self.name,
+            "num_frames": self.num_frames,
+            "fps": self.fps,
+            "source": self.source,
+            "depth_format": self.depth_format,
+            **self.extra_meta,
+        }
+        tmp = self.root / "meta.json.tmp"
+        tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, self.root / "meta.json")
+
+    def __enter__(self) -> "SequenceWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            for f in (self._poses, self._gt_poses, self._boxes):
+                if f is not None:
+                    f.close()

@@ -1,0 +1,1 @@
+"""GTSAM factor definitions and noise models for egograph's object map."""
