@@ -109,6 +109,7 @@ class BackendConfig:
 @dataclass
 class PipelineConfig:
     mode: str = "online"  # "heuristic" | "online" | "online-slam" | "offline"
+    tracker: str = "egotrack3d"  # "egotrack3d" (the paper's tracker) | "osnom" (Lift-Match-Keep baseline)
     variant: str = "dense"  # "dense" | "sparse"
     mask_dir: str = "masks"
     seed: int = 0
