@@ -1,0 +1,591 @@
+"""The run folder (``docs/outputs.md``, schema version 1): a streaming writer
+and tolerant readers.
+
+- ``tracks.jsonl`` is append-only, one line per frame, flushed after every
+  frame; a run killed mid-write leaves at most one truncated last line, which
+  :func:`read_tracks` skips with a warning.
+- Every JSON file (``scene.json``, ``summary.json``) and ``config.toml`` is
+  written atomically (a temp file in the same folder, then ``os.replace``), so
+  a reader sees the old file or the new one, never half of one.
+- Floats are rounded to a fixed number of decimals per quantity (see
+  ``DECIMALS``) and written with Python's shortest round-trip repr, so equal
+  inputs give byte-identical files and lines stay compact.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable, Iterator
+
+import numpy as np
+
+from egograph.config import Config, dump_config
+from egograph.errors import InputError
+from egograph.geometry import matrix_to_quat_wxyz
+from egograph.observations import FrameResult, TrackState, TrackSummary
+from egograph.types import OrientedBox
+
+log = logging.getLogger("egograph.output")
+
+SCHEMA_VERSION = 1
+
+#: Decimals kept per quantity: 1 um for positions and sizes, ~1e-7 rad for
+#: rotations, 1e-12 m^2 for covariances (sub-micrometre standard deviations).
+DECIMALS = {"position": 6, "quat": 7, "pose": 9, "cov": 12, "score": 6}
+
+TRACKS = "tracks.jsonl"
+SCENE = "scene.json"
+SUMMARY = "summary.json"
+CONFIG = "config.toml"
+LOG = "log.txt"
+OBJECTS = "objects"
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def _r(a: Any, decimals: int) -> Any:
+    """``a`` rounded to ``decimals`` as nested Python lists (vectorised); -0.0
+    becomes 0.0 and non-finite values become ``None`` (JSON has no NaN)."""
+    arr = np.round(np.asarray(a, dtype=np.float64), decimals) + 0.0
+    if np.all(np.isfinite(arr)):
+        return arr.tolist()
+    obj = arr.astype(object)
+    obj[~np.isfinite(arr)] = None
+    return obj.tolist()
+
+
+def dumps(obj: Any, indent: int | None = None) -> str:
+    """Deterministic JSON: compact separators (or ``indent``), keys in insertion order."""
+    if indent is None:
+        return json.dumps(obj, separators=(",", ":"), allow_nan=False)
+    return json.dumps(obj, indent=indent, allow_nan=False)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically: a temp file in the same folder,
+    fsync'ed, then ``os.replace``. On any error the temp file is removed and
+    an existing ``path`` is left untouched."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
+    return atomic_write_text(path, dumps(obj, indent) + "\n")
+
+
+def dominant_mask_id(counts: dict[int, int] | None) -> int | None:
+    """The input mask id with the most absorbed pixels (ties: the smaller id)."""
+    if not counts:
+        return None
+    return int(min(counts.items(), key=lambda kv: (-kv[1], int(kv[0])))[0])
+
+
+def gt_id_for(mask_id: int | None, gt_map: dict[int, int] | None) -> int | None:
+    """The GT instance a mask id stands for: through ``gt/mask_id_map.json``
+    when the sequence has one (unmapped ids: ``None``), else the id itself."""
+    if mask_id is None:
+        return None
+    if gt_map is None:
+        return int(mask_id)
+    v = gt_map.get(int(mask_id))
+    return None if v is None else int(v)
+
+
+def load_mask_id_map(seq_root: str | Path) -> dict[int, int] | None:
+    """``gt/mask_id_map.json`` of a sequence, or ``None`` when it has none."""
+    p = Path(seq_root) / "gt" / "mask_id_map.json"
+    if not p.is_file():
+        return None
+    try:
+        return {int(k): int(v) for k, v in json.loads(p.read_text()).items()}
+    except (ValueError, TypeError, AttributeError) as e:
+        raise InputError(f"bad mask id map ({e})", p) from None
+
+
+def _quats(rotations: list[np.ndarray]) -> np.ndarray:
+    if not rotations:
+        return np.zeros((0, 4))
+    return matrix_to_quat_wxyz(np.stack([np.asarray(R, dtype=np.float64) for R in rotations]))
+
+
+def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
+    """The ``objects`` of one ``tracks.jsonl`` line, sorted by id."""
+    tracks = sorted(tracks, key=lambda t: t.track_id)
+    if not tracks:
+        return []
+    centers = _r([t.box.center for t in tracks], DECIMALS["position"])
+    extents = _r([t.box.extent for t in tracks], DECIMALS["position"])
+    quats = _r(_quats([t.box.rotation for t in tracks]), DECIMALS["quat"])
+    out = []
+    for k, t in enumerate(tracks):
+        out.append(
+            {
+                "id": int(t.track_id),
+                "center": centers[k],
+                "quat_wxyz": quats[k],
+                "extent": extents[k],
+                "moving": bool(t.moving),
+                "visible": bool(t.visible),
+                "mask_id": dominant_mask_id(t.mask_id_counts),
+                "cov_center": None if t.covariance is None else _r(t.covariance, DECIMALS["cov"]),
+            }
+        )
+    return out
+
+
+def frame_result_to_json(result: FrameResult) -> dict:
+    """One ``tracks.jsonl`` line (schema v1). ``merges`` is written only when
+    the frame merged tracks (an optional key)."""
+    d = {
+        "frame": int(result.frame_index),
+        "timestamp_ns": int(result.timestamp_ns),
+        "T_world_camera": _r(np.asarray(result.T_world_camera).reshape(16), DECIMALS["pose"]),
+        "objects": tracks_to_json(result.tracks),
+    }
+    if result.merges:
+        d["merges"] = [
+            {"kept_id": int(m.kept_id), "removed_id": int(m.removed_id), "overlap": _r(m.overlap, DECIMALS["score"])}
+            for m in result.merges
+        ]
+    return d
+
+
+def _normalise_line(line: dict) -> dict:
+    """A line given as a dict (offline re-derivation): re-round its floats so
+    rewritten files follow the same formatting as streamed ones."""
+    d = dict(line)
+    d["T_world_camera"] = _r(np.asarray(d["T_world_camera"], dtype=np.float64).reshape(16), DECIMALS["pose"])
+    objs = []
+    for o in d.get("objects", []):
+        o = dict(o)
+        o["center"] = _r(o["center"], DECIMALS["position"])
+        o["extent"] = _r(o["extent"], DECIMALS["position"])
+        o["quat_wxyz"] = _r(o["quat_wxyz"], DECIMALS["quat"])
+        if o.get("cov_center") is not None:
+            o["cov_center"] = _r(o["cov_center"], DECIMALS["cov"])
+        objs.append(o)
+    d["objects"] = objs
+    return d
+
+
+def summary_to_json(s: TrackSummary, gt_map: dict[int, int] | None, gt_masks: bool = True) -> dict:
+    """One object of ``scene.json``."""
+    mask_id = dominant_mask_id(s.mask_id_counts)
+    return {
+        "id": int(s.track_id),
+        "center": _r(s.box.center, DECIMALS["position"]),
+        "quat_wxyz": _r(_quats([s.box.rotation])[0], DECIMALS["quat"]),
+        "extent": _r(s.box.extent, DECIMALS["position"]),
+        "cov_center": None if s.covariance is None else _r(s.covariance, DECIMALS["cov"]),
+        "num_points": int(s.num_points),
+        "first_seen": int(s.first_seen),
+        "last_seen": int(s.last_seen),
+        "moving_intervals": [[int(a), int(b)] for a, b in s.moving_intervals],
+        "merges": [
+            {"frame": int(m.frame_index), "removed_id": int(m.removed_id), "overlap": _r(m.overlap, DECIMALS["score"])}
+            for m in s.merges
+        ],
+        "mask_id_counts": {str(int(k)): int(v) for k, v in sorted(s.mask_id_counts.items())},
+        "mask_id": mask_id,
+        "gt_id": gt_id_for(mask_id, gt_map) if gt_masks else None,
+    }
+
+
+# --------------------------------------------------------------------------- colours
+
+
+def id_color(ids: np.ndarray | int) -> np.ndarray:
+    """A deterministic, well-spread RGB colour in [0, 1] per integer id
+    (golden-ratio hues, fixed saturation/value). Shape (..., 3)."""
+    import matplotlib.colors as mcolors
+
+    ids = np.asarray(ids, dtype=np.int64)
+    h = np.mod(ids * 0.61803398875 + 0.13, 1.0)
+    hsv = np.stack([h, np.full_like(h, 0.75), np.full_like(h, 0.92)], axis=-1)
+    return mcolors.hsv_to_rgb(hsv)
+
+
+# --------------------------------------------------------------------------- logging
+
+
+class _Forward(logging.Handler):
+    """Passes records on to the root logger's handlers (the console)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        logging.getLogger().handle(record)
+
+
+class _RunLog:
+    """``log.txt``: INFO and above of the ``egograph`` logger while the run is
+    open, without making the console chattier than it was (records below the
+    previous level are not forwarded to the root handlers)."""
+
+    def __init__(self, path: Path, append: bool):
+        self.logger = logging.getLogger("egograph")
+        self.prev_level = self.logger.level
+        self.prev_propagate = self.logger.propagate
+        effective = self.logger.getEffectiveLevel()
+        self.file = logging.FileHandler(path, mode="a" if append else "w", encoding="utf-8")
+        self.file.setLevel(logging.INFO)
+        self.file.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        self.forward: logging.Handler | None = None
+        self.logger.addHandler(self.file)
+        if effective > logging.INFO:
+            self.logger.setLevel(logging.INFO)
+            if self.prev_propagate:
+                self.forward = _Forward(level=effective)
+                self.logger.addHandler(self.forward)
+                self.logger.propagate = False
+
+    def close(self) -> None:
+        self.logger.removeHandler(self.file)
+        self.file.close()
+        if self.forward is not None:
+            self.logger.removeHandler(self.forward)
+        self.logger.setLevel(self.prev_level)
+        self.logger.propagate = self.prev_propagate
+
+
+# --------------------------------------------------------------------------- writer
+
+
+class RunWriter:
+    """Writes one run folder (``docs/outputs.md``).
+
+    ``resume=True`` keeps an existing ``tracks.jsonl`` (its truncated last
+    line, if any, is cut off) and appends to ``log.txt``; call
+    :meth:`truncate_tracks` with the first frame to be re-processed.
+    """
+
+    def __init__(
+        self,
+        out: str | Path,
+        config: Config,
+        sequence_name: str,
+        mode: str,
+        tracker: str,
+        resume: bool = False,
+    ):
+        self.out = Path(out)
+        self.config = config
+        self.sequence_name = str(sequence_name)
+        self.mode = str(mode)
+        self.tracker = str(tracker)
+        if self.out.exists() and not self.out.is_dir():
+            raise InputError("run output path exists and is not a folder", self.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(self.out / CONFIG, dump_config(config))
+        self._log = _RunLog(self.out / LOG, append=resume)
+        self.tracks_path = self.out / TRACKS
+        if resume and self.tracks_path.is_file():
+            _cut_partial_last_line(self.tracks_path)
+            self._tracks = open(self.tracks_path, "a", encoding="utf-8")
+        else:
+            self._tracks = open(self.tracks_path, "w", encoding="utf-8")
+        self.frames_written = 0
+        self._closed = False
+        log.info("run %s: sequence %s, mode %s, tracker %s", self.out, self.sequence_name, self.mode, self.tracker)
+
+    # ---- per frame
+
+    def write_frame(self, result: FrameResult) -> None:
+        """Append one line to ``tracks.jsonl`` and flush it."""
+        self._tracks.write(dumps(frame_result_to_json(result)) + "\n")
+        self._tracks.flush()
+        self.frames_written += 1
+
+    def truncate_tracks(self, next_frame: int) -> None:
+        """Keep only the lines of frames ``< next_frame`` (resuming from a
+        checkpoint taken before ``next_frame``)."""
+        kept = [line for line in read_tracks(self.out) if int(line["frame"]) < next_frame]
+        self.rewrite_tracks(kept)
+
+    def rewrite_tracks(self, lines: Iterable[FrameResult | dict]) -> None:
+        """Replace ``tracks.jsonl`` atomically by ``lines`` (the offline mode's
+        re-derived per-frame outputs). ``lines`` may be a generator reading the
+        current file: the new file is written to a temp file first."""
+        self._tracks.flush()
+        self._tracks.close()
+        fd, tmp = tempfile.mkstemp(prefix=f".{TRACKS}.", suffix=".tmp", dir=self.out)
+        n = 0
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                for line in lines:
+                    d = frame_result_to_json(line) if isinstance(line, FrameResult) else _normalise_line(line)
+                    f.write(dumps(d) + "\n")
+                    n += 1
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.tracks_path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            self._tracks = open(self.tracks_path, "a", encoding="utf-8")
+            raise
+        self.frames_written = n
+        self._tracks = open(self.tracks_path, "a", encoding="utf-8")
+
+    # ---- end of run
+
+    def write_scene(
+        self,
+        summaries: list[TrackSummary],
+        num_frames: int,
+        camera_path: np.ndarray,
+        gt_map: dict[int, int] | None = None,
+        *,
+        gt_masks: bool | None = None,
+    ) -> Path:
+        """``scene.json`` (atomic) and ``objects/<id>.ply``.
+
+        ``gt_map``: the sequence's ``gt/mask_id_map.json`` (``None``: mask id =
+        GT id). ``gt_masks``: whether the input masks are GT masks (default:
+        ``config.pipeline.mask_dir == "masks"``); when not, ``gt_id`` is null.
+        """
+        if gt_masks is None:
+            gt_masks = self.config.pipeline.mask_dir == "masks"
+        summaries = sorted(summaries, key=lambda s: s.track_id)
+        cam = np.asarray(camera_path, dtype=np.float64).reshape(-1, 3)
+        scene = {
+            "schema_version": SCHEMA_VERSION,
+            "sequence": self.sequence_name,
+            "mode": self.mode,
+            "tracker": self.tracker,
+            "num_frames": int(num_frames),
+            "objects": [summary_to_json(s, gt_map, gt_masks) for s in summaries],
+            "camera_path": _r(cam, DECIMALS["position"]),
+        }
+        if self.config.pipeline.write_points:
+            self._write_plys(summaries)
+        path = atomic_write_text(self.out / SCENE, _scene_text(scene))
+        log.info("scene: %d objects, %d frames", len(summaries), num_frames)
+        return path
+
+    def _write_plys(self, summaries: list[TrackSummary]) -> None:
+        import open3d as o3d
+
+        folder = self.out / OBJECTS
+        folder.mkdir(exist_ok=True)
+        keep = set()
+        for s in summaries:
+            pts = np.asarray(s.points, dtype=np.float64).reshape(-1, 3)
+            pts = pts[np.all(np.isfinite(pts), axis=1)]
+            if len(pts) == 0:
+                continue
+            pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+            pc.colors = o3d.utility.Vector3dVector(np.tile(id_color(s.track_id), (len(pts), 1)))
+            name = f"{int(s.track_id)}.ply"
+            tmp = folder / f".{int(s.track_id)}.tmp.ply"
+            if not o3d.io.write_point_cloud(str(tmp), pc, write_ascii=False, compressed=False):
+                tmp.unlink(missing_ok=True)
+                raise OSError(f"could not write {folder / name}")
+            os.replace(tmp, folder / name)
+            keep.add(name)
+        for p in folder.glob("*.ply"):  # objects of an earlier run into the same folder
+            if p.name not in keep:
+                p.unlink()
+
+    def write_summary(self, summary: dict) -> Path:
+        return atomic_write_json(self.out / SUMMARY, summary)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._tracks.close()
+        finally:
+            self._log.close()
+
+    def __enter__(self) -> "RunWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _scene_text(scene: dict) -> str:
+    """scene.json with one object (and one camera position) per line: readable
+    and diff-able without the size of a fully indented file."""
+    head = {k: v for k, v in scene.items() if k not in ("objects", "camera_path")}
+    parts = [dumps(head)[:-1]]
+    objs = ",\n  ".join(dumps(o) for o in scene["objects"])
+    cams = ",\n  ".join(dumps(c) for c in scene["camera_path"])
+    parts.append(f',\n "objects": [\n  {objs}\n ]' if objs else ',\n "objects": []')
+    parts.append(f',\n "camera_path": [\n  {cams}\n ]' if cams else ',\n "camera_path": []')
+    return "".join(parts) + "}\n"
+
+
+def _cut_partial_last_line(path: Path) -> None:
+    """Drop an unterminated last line (a write interrupted by a kill)."""
+    with open(path, "rb+") as f:
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        if size == 0:
+            return
+        f.seek(size - 1)
+        if f.read(1) == b"\n":
+            return
+        # scan back for the last newline
+        pos = size - 1
+        block = 65536
+        while pos > 0:
+            start = max(0, pos - block)
+            f.seek(start)
+            chunk = f.read(pos - start)
+            i = chunk.rfind(b"\n")
+            if i >= 0:
+                f.truncate(start + i + 1)
+                return
+            pos = start
+        f.truncate(0)
+
+
+# --------------------------------------------------------------------------- readers
+
+
+def _run_file(run: str | Path, name: str) -> Path:
+    run = Path(run)
+    return run if run.is_file() else run / name
+
+
+def read_tracks(run: str | Path) -> Iterator[dict]:
+    """The lines of ``RUN/tracks.jsonl`` (``run`` may also be the file itself),
+    streamed. A truncated or corrupt *last* line (a killed run) is skipped
+    with a warning; a corrupt line elsewhere is an :class:`InputError` that
+    names the file and frame."""
+    path = _run_file(run, TRACKS)
+    if not path.is_file():
+        raise InputError("file is missing (not a run folder?)", path)
+    with open(path, "rb") as f:
+        prev: bytes | None = None
+        lineno = 0
+        frame = -1  # the last frame read, to name the frame of a corrupt line
+        for raw in f:
+            if not raw.strip():
+                lineno += 1
+                continue
+            if prev is not None:
+                d = _parse_line(prev, path, lineno, frame + 1, last=False)
+                frame = int(d["frame"])
+                yield d
+            lineno += 1
+            prev = raw
+        if prev is None:
+            return
+        if prev.endswith(b"\n"):
+            yield _parse_line(prev, path, lineno, frame + 1, last=False)
+            return
+        try:
+            d = _parse_line(prev, path, lineno, frame + 1, last=True)
+        except _Partial:
+            log.warning("%s: line %d is truncated (run interrupted?); ignored", path, lineno)
+            return
+        yield d
+
+
+class _Partial(Exception):
+    pass
+
+
+def _parse_line(raw: bytes, path: Path, lineno: int, frame: int, last: bool) -> dict:
+    try:
+        d = json.loads(raw)
+        if not isinstance(d, dict) or "frame" not in d or "objects" not in d:
+            raise ValueError("not a tracks line (needs 'frame' and 'objects')")
+        return d
+    except (ValueError, UnicodeDecodeError) as e:
+        if last:
+            raise _Partial() from None
+        raise InputError(f"line {lineno}: not a valid tracks line ({e})", path, frame) from None
+
+
+def read_scene(run: str | Path) -> dict:
+    """``RUN/scene.json`` (``run`` may also be the file), with its schema checked."""
+    path = _run_file(run, SCENE)
+    if not path.is_file():
+        raise InputError("file is missing (did the run finish?)", path)
+    try:
+        scene = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as e:
+        raise InputError(f"not valid JSON ({e})", path) from None
+    if not isinstance(scene, dict) or "objects" not in scene:
+        raise InputError("not a scene file (no 'objects')", path)
+    v = scene.get("schema_version")
+    if v != SCHEMA_VERSION:
+        raise InputError(f"schema_version is {v!r}, this egograph reads {SCHEMA_VERSION}", path)
+    for k, o in enumerate(scene["objects"]):
+        for key in ("id", "center", "quat_wxyz", "extent"):
+            if key not in o:
+                raise InputError(f"object {k} has no {key!r}", path)
+    return scene
+
+
+def read_summary(run: str | Path) -> dict | None:
+    path = _run_file(run, SUMMARY)
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except ValueError as e:
+        raise InputError(f"not valid JSON ({e})", path) from None
+
+
+def read_object_points(run: str | Path, track_id: int) -> np.ndarray:
+    """(N, 3) points of ``RUN/objects/<id>.ply`` (empty when not written)."""
+    import open3d as o3d
+
+    p = Path(run) / OBJECTS / f"{int(track_id)}.ply"
+    if not p.is_file():
+        return np.zeros((0, 3))
+    pc = o3d.io.read_point_cloud(str(p))
+    return np.asarray(pc.points, dtype=np.float64)
+
+
+def scene_boxes(scene_or_line: dict) -> dict[int, OrientedBox]:
+    """``{id: OrientedBox}`` of a scene or a tracks line (vectorised quaternion conversion)."""
+    from egograph.geometry import quat_wxyz_to_matrix
+
+    objs = scene_or_line.get("objects", [])
+    if not objs:
+        return {}
+    C = np.array([o["center"] for o in objs], dtype=np.float64)
+    Q = np.array([o["quat_wxyz"] for o in objs], dtype=np.float64)
+    E = np.array([o["extent"] for o in objs], dtype=np.float64)
+    R = quat_wxyz_to_matrix(Q / np.linalg.norm(Q, axis=1, keepdims=True)).reshape(-1, 3, 3)
+    return {int(o["id"]): OrientedBox(center=C[k], rotation=R[k], extent=E[k]) for k, o in enumerate(objs)}
+
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "DECIMALS",
+    "RunWriter",
+    "read_tracks",
+    "read_scene",
+    "read_summary",
+    "read_object_points",
+    "scene_boxes",
+    "atomic_write_text",
+    "atomic_write_json",
+    "dominant_mask_id",
+    "gt_id_for",
+    "load_mask_id_map",
+    "frame_result_to_json",
+    "summary_to_json",
+    "id_color",
+]
