@@ -1,0 +1,71 @@
+"""Evaluation of a run folder against a sequence's ground truth.
+
+``evaluate_run(seq, run)`` computes every metric of ``docs/metrics.md`` —
+the paper's PCL_R (final and over time), OSNOM's pairwise PCL(n, r), AP / F1
+over 3D IoU thresholds, moving-object precision / recall, camera ATE / RPE —
+writes ``RUN/metrics.json`` and returns an :class:`EvalReport`. The metric
+functions themselves are pure functions over numpy arrays in the submodules.
+"""
+
+from egograph.eval.data import NO_ID, GTArrays, RunTracks, gt_arrays, gt_columns, load_run_tracks
+from egograph.eval.detection import (
+    IOU_THRESHOLDS,
+    DetectionScores,
+    average_precision,
+    detection_scores,
+    f1_score,
+    greedy_match,
+    iou_matrix,
+)
+from egograph.eval.motion import MotionScores, gt_moving, motion_scores
+from egograph.eval.pcl import (
+    OSNOM_RADII,
+    PAPER_RADII,
+    PairwisePCL,
+    PCLCounts,
+    assigned_tracks,
+    curve_positions,
+    pairwise_pcl,
+    pcl_at_time,
+    pcl_of_run,
+    query_frames,
+)
+from egograph.eval.report import EvalReport, EvalSettings, evaluate, evaluate_run, format_table, mean_over_sequences
+from egograph.eval.trajectory import TrajectoryScores, trajectory_errors
+
+__all__ = [
+    "NO_ID",
+    "GTArrays",
+    "RunTracks",
+    "gt_arrays",
+    "gt_columns",
+    "load_run_tracks",
+    "IOU_THRESHOLDS",
+    "DetectionScores",
+    "average_precision",
+    "detection_scores",
+    "f1_score",
+    "greedy_match",
+    "iou_matrix",
+    "MotionScores",
+    "gt_moving",
+    "motion_scores",
+    "OSNOM_RADII",
+    "PAPER_RADII",
+    "PairwisePCL",
+    "PCLCounts",
+    "assigned_tracks",
+    "curve_positions",
+    "pairwise_pcl",
+    "pcl_at_time",
+    "pcl_of_run",
+    "query_frames",
+    "EvalReport",
+    "EvalSettings",
+    "evaluate",
+    "evaluate_run",
+    "format_table",
+    "mean_over_sequences",
+    "TrajectoryScores",
+    "trajectory_errors",
+]

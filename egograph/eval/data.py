@@ -1,0 +1,268 @@
+"""Run folders and ground truth as flat numpy arrays, the input of every metric.
+
+``tracks.jsonl`` (run folder schema v1) is read into :class:`RunTracks`: one
+row per (processed frame, object in the map), stored CSR-style (``row_start``
+gives each frame's slice). Ground truth is expanded into :class:`GTArrays`:
+dense ``(num_frames, num_gt)`` tables of box centres and visible pixel counts.
+Every malformed input raises :class:`~egograph.errors.InputError` naming the
+file and the frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from egograph.errors import InputError
+from egograph.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix
+from egograph.io.sequence import GroundTruth
+from egograph.types import OrientedBox
+
+NO_ID = -1  # "no mask id" / "no GT counterpart" in integer id arrays
+
+
+@dataclass(frozen=True)
+class RunTracks:
+    """Every object of every processed frame of a run (``tracks.jsonl``).
+
+    ``frames`` (F,) are the processed frame indices (strictly increasing);
+    rows ``row_start[p]:row_start[p+1]`` of the per-object arrays (M rows) are
+    the objects in the map after processed frame ``p``. ``mask_ids`` holds
+    :data:`NO_ID` where the file has ``null``; ``confidence`` is 1 where the
+    file has none.
+    """
+
+    frames: np.ndarray  # (F,) int64
+    timestamps_ns: np.ndarray  # (F,) int64
+    T_world_camera: np.ndarray  # (F, 4, 4)
+    row_start: np.ndarray  # (F + 1,) int64
+    ids: np.ndarray  # (M,) int64
+    centers: np.ndarray  # (M, 3)
+    quat_wxyz: np.ndarray  # (M, 4)
+    extents: np.ndarray  # (M, 3)
+    moving: np.ndarray  # (M,) bool
+    visible: np.ndarray  # (M,) bool
+    mask_ids: np.ndarray  # (M,) int64
+    confidence: np.ndarray  # (M,) float64
+
+    @property
+    def num_frames(self) -> int:
+        return int(len(self.frames))
+
+    @property
+    def row_frame(self) -> np.ndarray:
+        """(M,) processed-frame position ``p`` of every row."""
+        return np.repeat(np.arange(self.num_frames), np.diff(self.row_start))
+
+    def rows(self, p: int) -> slice:
+        return slice(int(self.row_start[p]), int(self.row_start[p + 1]))
+
+    def boxes(self, p: int) -> list[OrientedBox]:
+        """The boxes of the objects in the map after processed frame ``p``."""
+        s = self.rows(p)
+        R = quat_wxyz_to_matrix(self.quat_wxyz[s]) if s.stop > s.start else np.zeros((0, 3, 3))
+        return [
+            OrientedBox(center=c.copy(), rotation=r, extent=e.copy())
+            for c, r, e in zip(self.centers[s], R, self.extents[s])
+        ]
+
+
+def _vec(obj: dict, key: str, n: int, path: Path, frame: int) -> list[float]:
+    v = obj.get(key)
+    if not isinstance(v, list) or len(v) != n:
+        raise InputError(f"object {obj.get('id')!r}: '{key}' must be a list of {n} numbers, got {v!r}", path, frame)
+    return v
+
+
+def load_run_tracks(run: str | Path) -> RunTracks:
+    """Read ``RUN/tracks.jsonl`` (schema v1; ``run`` is the run folder or the
+    file) into :class:`RunTracks`. Lines come from
+    :func:`egograph.output.writer.read_tracks` (a truncated last line of a
+    killed run is skipped); every value is checked here."""
+    from egograph.output.writer import TRACKS, read_tracks
+
+    path = Path(run)
+    path = path if path.is_file() else path / TRACKS
+    frames: list[int] = []
+    stamps: list[int] = []
+    poses: list[list[float]] = []
+    counts: list[int] = []
+    ids: list[int] = []
+    vecs: list[list[float]] = []  # center(3) quat(4) extent(3) confidence(1)
+    flags: list[tuple[bool, bool]] = []
+    masks: list[int] = []
+    for d in read_tracks(path):
+        frame = d.get("frame")
+        if not isinstance(frame, int):
+            raise InputError(f"'frame' must be an integer, got {frame!r}", path, frames[-1] + 1 if frames else None)
+        if frames and frame <= frames[-1]:
+            raise InputError(f"frame {frame} is not after the previous line's frame {frames[-1]}", path, frame)
+        T = d.get("T_world_camera")
+        if not isinstance(T, list) or len(T) != 16:
+            raise InputError("'T_world_camera' must be 16 numbers (row-major 4x4)", path, frame)
+        objs = d["objects"]
+        if not isinstance(objs, list):
+            raise InputError("'objects' must be a list", path, frame)
+        seen_ids: set[int] = set()
+        try:
+            for o in objs:
+                oid = int(o["id"])
+                if oid in seen_ids:
+                    raise InputError(f"object id {oid} appears twice", path, frame)
+                seen_ids.add(oid)
+                mid = o.get("mask_id")
+                conf = o.get("confidence")
+                ids.append(oid)
+                vecs.append(
+                    _vec(o, "center", 3, path, frame)
+                    + _vec(o, "quat_wxyz", 4, path, frame)
+                    + _vec(o, "extent", 3, path, frame)
+                    + [1.0 if conf is None else conf]
+                )
+                flags.append((bool(o.get("moving", False)), bool(o.get("visible", False))))
+                masks.append(NO_ID if mid is None else int(mid))
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"bad object ({e!r})", path, frame) from None
+        frames.append(frame)
+        stamps.append(int(d.get("timestamp_ns", 0)))
+        poses.append(T)
+        counts.append(len(objs))
+    if not frames:
+        raise InputError("no frames in file", path)
+    try:
+        V = np.asarray(vecs, dtype=np.float64).reshape(-1, 11)
+        T_all = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"non-numeric values ({e})", path) from None
+    row_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    row_frame = np.repeat(np.arange(len(frames)), counts)
+    bad = ~np.all(np.isfinite(V[:, :10]), axis=1) | np.any(V[:, 7:10] < 0, axis=1)
+    if bad.any():
+        p = int(row_frame[np.argmax(bad)])
+        raise InputError("an object has a non-finite centre/quaternion/extent or a negative extent", path, frames[p])
+    qn = np.linalg.norm(V[:, 3:7], axis=1)
+    if np.any(qn < 1e-9):
+        p = int(row_frame[np.argmax(qn < 1e-9)])
+        raise InputError("an object has a zero quaternion", path, frames[p])
+    if not np.all(np.isfinite(T_all)):
+        p = int(np.argmax(~np.all(np.isfinite(T_all), axis=(1, 2))))
+        raise InputError("'T_world_camera' has non-finite values", path, frames[p])
+    flags_a = np.asarray(flags, dtype=bool).reshape(-1, 2)
+    return RunTracks(
+        frames=np.asarray(frames, dtype=np.int64),
+        timestamps_ns=np.asarray(stamps, dtype=np.int64),
+        T_world_camera=T_all,
+        row_start=row_start,
+        ids=np.asarray(ids, dtype=np.int64),
+        centers=V[:, 0:3].copy(),
+        quat_wxyz=V[:, 3:7] / qn[:, None],
+        extents=V[:, 7:10].copy(),
+        moving=flags_a[:, 0].copy(),
+        visible=flags_a[:, 1].copy(),
+        mask_ids=np.asarray(masks, dtype=np.int64),
+        confidence=V[:, 10].copy(),
+    )
+
+
+@dataclass(frozen=True)
+class GTArrays:
+    """Ground truth as dense tables over (frame, GT object).
+
+    ``ids`` (G,) are the GT instance ids (sorted); column ``g`` of every table
+    is object ``ids[g]``. ``centers`` is NaN where the object has no box at a
+    frame; ``visible_px`` is the visible pixel count in the clean mask.
+    """
+
+    ids: np.ndarray  # (G,) int64
+    centers: np.ndarray  # (N, G, 3)
+    quat_wxyz: np.ndarray  # (N, G, 4)
+    extents: np.ndarray  # (N, G, 3)
+    visible_px: np.ndarray  # (N, G) int64
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.visible_px.shape[0])
+
+    @property
+    def visible(self) -> np.ndarray:
+        return self.visible_px > 0
+
+    def seen_up_to(self) -> np.ndarray:
+        """(N, G) bool: object ``g`` was visible in some frame ``<= t``."""
+        return np.logical_or.accumulate(self.visible, axis=0)
+
+    def boxes(self, t: int, columns: np.ndarray) -> list[OrientedBox]:
+        R = quat_wxyz_to_matrix(self.quat_wxyz[t, columns]) if len(columns) else np.zeros((0, 3, 3))
+        return [
+            OrientedBox(center=self.centers[t, g].copy(), rotation=r, extent=self.extents[t, g].copy())
+            for g, r in zip(columns, R)
+        ]
+
+
+def gt_arrays(gt: GroundTruth, path: str | Path = "gt/boxes.jsonl") -> GTArrays:
+    """Expand a :class:`~egograph.io.sequence.GroundTruth` into :class:`GTArrays`."""
+    frames = gt.frames
+    if not frames:
+        raise InputError("ground truth has no frames (gt/boxes.jsonl empty or missing)", path)
+    for i, f in enumerate(frames):
+        if f.index != i:
+            raise InputError(f"ground-truth frames must be 0, 1, 2, ...; line {i + 1} is frame {f.index}", path, i)
+    all_ids: set[int] = set(gt.instances)
+    for f in frames:
+        all_ids.update(f.boxes)
+        all_ids.update(f.visible)
+    ids = np.array(sorted(all_ids), dtype=np.int64)
+    N, G = len(frames), len(ids)
+    col = {int(k): j for j, k in enumerate(ids)}
+    centers = np.full((N, G, 3), np.nan)
+    quats = np.zeros((N, G, 4))
+    quats[..., 0] = 1.0
+    extents = np.zeros((N, G, 3))
+    vis = np.zeros((N, G), dtype=np.int64)
+    prev: dict[int, OrientedBox] = {}
+    for t, f in enumerate(frames):
+        if t > 0:  # the reader shares unchanged box objects between frames: convert only new ones
+            centers[t], quats[t], extents[t] = centers[t - 1], quats[t - 1], extents[t - 1]
+            gone = [col[k] for k in prev if k not in f.boxes]
+            centers[t, gone] = np.nan
+        changed = [(k, b) for k, b in f.boxes.items() if prev.get(k) is not b]
+        if changed:
+            cols = np.array([col[k] for k, _ in changed], dtype=np.int64)
+            centers[t, cols] = np.stack([b.center for _, b in changed])
+            extents[t, cols] = np.stack([b.extent for _, b in changed])
+            quats[t, cols] = matrix_to_quat_wxyz(np.stack([b.rotation for _, b in changed]))
+        if f.visible:
+            cols = np.fromiter((col[k] for k in f.visible), dtype=np.int64, count=len(f.visible))
+            vis[t, cols] = np.fromiter(f.visible.values(), dtype=np.int64, count=len(f.visible))
+        prev = f.boxes
+    return GTArrays(ids=ids, centers=centers, quat_wxyz=quats, extents=extents, visible_px=vis)
+
+
+def gt_columns(mask_ids: np.ndarray, gt_ids: np.ndarray, mask_id_map: dict[int, int] | None = None) -> np.ndarray:
+    """The GT column each track stands for, :data:`NO_ID` where none.
+
+    A track stands for the GT object of its dominant mask id: ``mask_id``
+    mapped through ``mask_id_map`` when the sequence has one (ids missing from
+    the map have no GT counterpart), else the mask id itself — the rule of
+    :func:`egograph.output.writer.gt_id_for`, vectorised. Ids that are not
+    GT objects of the sequence map to :data:`NO_ID` too.
+    """
+    mask_ids = np.asarray(mask_ids, dtype=np.int64)
+    ids = mask_ids.copy()
+    if mask_id_map is not None:
+        keys = np.array(sorted(mask_id_map), dtype=np.int64)
+        vals = np.array([mask_id_map[k] for k in keys], dtype=np.int64)
+        if len(keys):
+            i = np.clip(np.searchsorted(keys, mask_ids), 0, len(keys) - 1)
+            hit = keys[i] == mask_ids
+            ids = np.where(hit, vals[i], NO_ID)
+        else:
+            ids = np.full_like(mask_ids, NO_ID)
+    out = np.full(len(ids), NO_ID, dtype=np.int64)
+    if len(gt_ids):
+        j = np.clip(np.searchsorted(gt_ids, ids), 0, len(gt_ids) - 1)
+        ok = (ids >= 0) & (mask_ids >= 0) & (gt_ids[j] == ids)
+        out[ok] = j[ok]
+    return out
