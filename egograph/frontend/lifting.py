@@ -1,0 +1,195 @@
+"""3D detection via lifting (Sec. 3.1.3, Eq. 3): masks -> world point clouds -> BOX_PCA.
+
+Every kept mask of a frame is lifted at once: the valid pixels of all masks
+are gathered in one pass, back-projected with Eq. 3, voxel-downsampled per
+object with one vectorised voxel hash (object id and voxel index packed into
+one integer key), then boxed with :func:`~egograph.frontend.boxes.box_pca`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from egograph.config import LiftingConfig
+from egograph.frontend.boxes import box_pca
+from egograph.frontend.masks import MaskFilterResult
+from egograph.types import OrientedBox
+
+
+@dataclass
+class LiftedMask:
+    """The lifted point cloud ``P_j`` and box ``o_j = BOX_PCA(P_j)`` of one kept mask."""
+
+    index: int  # row in the MaskFilterResult
+    mask_id: int
+    points: np.ndarray  # (N, 3) world points, voxel-downsampled, capped
+    box: OrientedBox
+    num_pixels_lifted: int  # pixels back-projected (valid depth, not on a depth edge)
+    median_depth: float  # metres, of the lifted pixels
+
+
+def backproject(
+    u: np.ndarray,
+    v: np.ndarray,
+    depth: np.ndarray,
+    K_inv: np.ndarray,
+    T_world_camera: np.ndarray,
+) -> np.ndarray:
+    """Eq. 3: ``[X Y Z 1]^T = T_cw [d K^{-1} u ; 1]`` for pixels ``u = [u, v, 1]^T``.
+
+    ``u``, ``v`` (N,) pixel coordinates (pixel centres at integers), ``depth``
+    (N,) metric z-depth ``d``, ``K_inv`` the 3x3 inverse intrinsics and
+    ``T_world_camera`` (= ``T_cw``, camera-to-world) 4x4. Returns (N, 3) world
+    points.
+    """
+    u = np.asarray(u, dtype=np.float64).ravel()
+    v = np.asarray(v, dtype=np.float64).ravel()
+    d = np.asarray(depth, dtype=np.float64).ravel()
+    Ki = np.asarray(K_inv, dtype=np.float64)
+    T = np.asarray(T_world_camera, dtype=np.float64)
+    # d * K^{-1} [u v 1]^T, written out so no (N, 3) homogeneous array is built
+    Xc = np.empty((len(u), 3))
+    Xc[:, 0] = (Ki[0, 0] * u + Ki[0, 1] * v + Ki[0, 2]) * d
+    Xc[:, 1] = (Ki[1, 0] * u + Ki[1, 1] * v + Ki[1, 2]) * d
+    Xc[:, 2] = (Ki[2, 0] * u + Ki[2, 1] * v + Ki[2, 2]) * d
+    return Xc @ T[:3, :3].T + T[:3, 3]
+
+
+def depth_edges(depth: np.ndarray, threshold_m: float, valid: np.ndarray | None = None) -> np.ndarray:
+    """Pixels at a depth discontinuity: some valid 8-neighbour differs by more
+    than ``threshold_m``. Invalid neighbours (``valid`` False) are ignored, so
+    holes in the depth do not make edges. Two 3x3 morphology passes."""
+    d = np.asarray(depth, dtype=np.float32)
+    if valid is None:
+        valid = np.isfinite(d) & (d > 0)
+    kernel = np.ones((3, 3), np.uint8)
+    lo = np.where(valid, d, np.float32(0.0))
+    hi = np.where(valid, d, np.float32(np.finfo(np.float32).max))
+    dmax = cv2.dilate(lo, kernel, borderType=cv2.BORDER_REPLICATE)
+    dmin = cv2.erode(hi, kernel, borderType=cv2.BORDER_REPLICATE)
+    with np.errstate(invalid="ignore", over="ignore"):
+        edge = ((dmax - lo) > threshold_m) | ((lo - dmin) > threshold_m)
+    return edge & valid
+
+
+def _voxel_keys(points: np.ndarray, groups: np.ndarray, voxel_size: float) -> tuple[np.ndarray, int]:
+    """One int64 key per point, ordered by (group, vx, vy, vz); voxels are
+    anchored at the world origin so a cloud's voxels do not depend on others."""
+    vox = np.floor(points / voxel_size).astype(np.int64)
+    vr = vox - vox.min(axis=0)
+    dims = vr.max(axis=0) + 1
+    per_group = int(dims[0]) * int(dims[1]) * int(dims[2])
+    if (int(groups.max()) + 1) * per_group >= 2**62:
+        raise OverflowError
+    key = ((groups.astype(np.int64) * dims[0] + vr[:, 0]) * dims[1] + vr[:, 1]) * dims[2] + vr[:, 2]
+    return key, per_group
+
+
+def voxel_downsample_grouped(
+    points: np.ndarray, groups: np.ndarray, voxel_size: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel-downsample several clouds at once: every occupied (group, voxel)
+    cell becomes the centroid of its points. Returns ``(points (V, 3), groups
+    (V,))`` sorted by group, then voxel index."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    g = np.asarray(groups).ravel()
+    if len(P) == 0:
+        return P.copy(), g.copy()
+    if voxel_size <= 0:
+        order = np.argsort(g, kind="stable")
+        return P[order], g[order]
+    try:
+        key, per_group = _voxel_keys(P, g, voxel_size)
+        uniq, inv = np.unique(key, return_inverse=True)
+        g_out = (uniq // per_group).astype(g.dtype)
+    except OverflowError:  # huge extents: lexicographic rows instead of packed keys
+        vox = np.floor(P / voxel_size).astype(np.int64)
+        rows = np.column_stack([g.astype(np.int64), vox])
+        uniq, inv = np.unique(rows, axis=0, return_inverse=True)
+        g_out = uniq[:, 0].astype(g.dtype)
+    inv = inv.ravel()
+    n = np.bincount(inv, minlength=len(uniq)).astype(np.float64)
+    out = np.empty((len(uniq), 3))
+    for c in range(3):
+        out[:, c] = np.bincount(inv, weights=P[:, c], minlength=len(uniq)) / n
+    return out, g_out
+
+
+def voxel_downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Voxel-downsample one cloud (centroid per occupied voxel)."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    return voxel_downsample_grouped(P, np.zeros(len(P), np.int64), voxel_size)[0]
+
+
+def even_subsample(n: int, cap: int) -> np.ndarray:
+    """``min(n, cap)`` indices spread evenly over ``0..n-1`` (deterministic)."""
+    if cap <= 0 or n <= cap:
+        return np.arange(n)
+    return np.round(np.linspace(0, n - 1, cap)).astype(np.int64)
+
+
+def lift_masks(
+    masks: MaskFilterResult,
+    depth: np.ndarray,
+    K_inv: np.ndarray,
+    T_world_camera: np.ndarray,
+    cfg: LiftingConfig,
+    edges: np.ndarray | None = None,
+) -> list[LiftedMask]:
+    """Lift every kept mask of one frame: Eq. 3 on its valid pixels (depth
+    valid, not on a depth edge), voxel downsampling per object, a cap of
+    ``cfg.max_points_per_detection`` points (evenly spread), then BOX_PCA.
+
+    Masks left without a point are omitted. ``edges`` may pass a precomputed
+    :func:`depth_edges` image.
+    """
+    M = len(masks)
+    if M == 0:
+        return []
+    depth = np.asarray(depth)
+    if edges is None and cfg.depth_edge_threshold_m > 0:
+        edges = depth_edges(depth, cfg.depth_edge_threshold_m, masks.valid_depth)
+    sel = (masks.labels > 0) & masks.valid_depth
+    if edges is not None:
+        sel &= ~edges
+    idx = np.flatnonzero(sel)
+    if len(idx) == 0:
+        return []
+    W = depth.shape[1]
+    grp = masks.labels.ravel()[idx]
+    d = depth.ravel()[idx].astype(np.float64)
+    P = backproject(idx % W, idx // W, d, K_inv, T_world_camera)
+    n_lifted = np.bincount(grp, minlength=M + 1)
+
+    Pd, gd = voxel_downsample_grouped(P, grp, cfg.voxel_size_m)
+    starts = np.searchsorted(gd, np.arange(1, M + 2))
+
+    # median depth per mask: sort (group, depth) once
+    order = np.lexsort((d, grp))
+    g_sorted = grp[order]
+    d_sorted = d[order]
+    d_starts = np.searchsorted(g_sorted, np.arange(1, M + 2))
+
+    out: list[LiftedMask] = []
+    for k in range(M):
+        a, b = starts[k], starts[k + 1]
+        if b <= a:
+            continue
+        pts = Pd[a:b]
+        pts = pts[even_subsample(len(pts), cfg.max_points_per_detection)]
+        box = box_pca(pts, cfg.outlier_quantile, cfg.min_extent_m)
+        da, db = d_starts[k], d_starts[k + 1]
+        out.append(
+            LiftedMask(
+                index=k,
+                mask_id=int(masks.ids[k]),
+                points=pts,
+                box=box,
+                num_pixels_lifted=int(n_lifted[k + 1]),
+                median_depth=float(d_sorted[(da + db - 1) // 2]),
+            )
+        )
+    return out

@@ -1,0 +1,338 @@
+"""Detecting moving objects (Sec. 3.1.1, Eq. 1-2).
+
+An ``N x N`` grid of points is tracked in 2D over a window of ``Delta t``
+frames; each tracked point is lifted to the WORLD frame at every frame of the
+window (its depth and that frame's camera pose, Eq. 3), so the camera's own
+motion cancels and only object motion remains. Per point (Eq. 1)::
+
+    m_{n,t} = sum_{i=2}^{Dt} ||Delta p_{n,t,i}||,   d_{n,t} = 1/(Dt-1) sum_{i=2}^{Dt} Delta p_{n,t,i} / ||Delta p_{n,t,i}||
+
+and per mask M_j (Eq. 2) the means of m and d over the points in the mask at
+the scored frame. The mask is moving iff ``m >= tau_m`` and ``|d| >= tau_d``.
+Only points within ``max_point_depth_m`` (1 m) of the camera at the scored
+frame count.
+
+Two windows (``motion.mode``):
+
+* ``lookahead`` (the paper, offline): frame ``t`` is scored on frames
+  ``t .. t+Dt-1``; its score is ready when frame ``t+Dt-1`` arrives.
+* ``causal`` (online): frame ``t`` is scored on frames ``t-Dt+1 .. t``, ready
+  at once.
+
+With an :class:`~egograph.frontend.pointtrack.IncrementalPointTracker` (LK)
+the detector keeps persistent point chains on the grid: each frame advances
+every live chain by one tracker step, drops duplicates in a grid cell and
+re-seeds empty cells, so the cost per frame is one tracker call on at most
+``N^2`` points, whatever ``Dt``. A window tracker (CoTracker3) is called once
+per scored frame on a fresh grid.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from egograph.config import MotionConfig
+from egograph.errors import ConfigError, InputError
+from egograph.frontend.lifting import backproject, depth_edges
+from egograph.frontend.pointtrack import IncrementalPointTracker, PointTracker, make_point_tracker
+from egograph.types import CameraIntrinsics, Frame
+
+
+@dataclass(frozen=True)
+class MotionScore:
+    """Eq. 2 for one mask: ``m`` = m_t^{M_j} (metres over the window),
+    ``d_norm`` = |d_t^{M_j}|, from ``num_points`` tracked points."""
+
+    m: float
+    d_norm: float
+    num_points: int
+    moving: bool
+
+
+NO_MOTION = MotionScore(0.0, 0.0, 0, False)
+
+
+def point_motion_scores(
+    P: np.ndarray, window: int, min_valid_steps: int = 1, max_step: float = np.inf
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 1 for ``K`` points from their world trajectories ``P`` (L, K, 3)
+    (``p_{n,t,i}``, ``i = 1..L``; NaN where a point is lost or has no depth).
+
+    A displacement ``Delta p_{n,t,i} = p_i - p_{i-1}`` is valid when both ends
+    are finite and it is not longer than ``max_step`` (longer steps are 2D
+    tracking slips across a depth edge, not motion). ``m`` is the sum of ``||Delta p||`` over the ``Dt - 1`` steps of
+    the window (``window = Dt``): when some steps are missing (point lost for a
+    while, window cut at the start or end of the sequence) the mean valid step
+    is scaled to ``Dt - 1`` steps, which equals Eq. 1 when all are valid. ``d``
+    is the mean unit displacement over the valid steps (a zero displacement
+    contributes a zero vector). Points with fewer than ``min_valid_steps``
+    valid steps are marked invalid.
+
+    Returns ``(m (K,), d (K, 3), valid (K,))``.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    if P.ndim != 3 or P.shape[2] != 3:
+        raise ValueError(f"trajectories must be (L, K, 3), got {P.shape}")
+    L, K = P.shape[:2]
+    if L < 2:
+        return np.zeros(K), np.zeros((K, 3)), np.zeros(K, bool)
+    dp = P[1:] - P[:-1]  # (L-1, K, 3)
+    ok = np.all(np.isfinite(dp), axis=2)
+    dp = np.where(ok[..., None], dp, 0.0)
+    norm = np.linalg.norm(dp, axis=2)
+    ok &= norm <= max_step
+    dp = np.where(ok[..., None], dp, 0.0)
+    norm = np.where(ok, norm, 0.0)
+    unit = dp / np.where(norm > 0, norm, 1.0)[..., None]
+    n_ok = ok.sum(axis=0)
+    denom = np.maximum(n_ok, 1)
+    m = (max(window, 2) - 1) * norm.sum(axis=0) / denom
+    d = unit.sum(axis=0) / denom[:, None]
+    valid = n_ok >= max(int(min_valid_steps), 1)
+    return np.where(valid, m, 0.0), np.where(valid[:, None], d, 0.0), valid
+
+
+def mask_motion_scores(
+    m: np.ndarray,
+    d: np.ndarray,
+    owner: np.ndarray,
+    tau_m: float,
+    tau_d: float,
+    min_points: int = 1,
+) -> dict[int, MotionScore]:
+    """Eq. 2: per mask id in ``owner`` (K,) (0 = no mask, ignored), the mean
+    ``m`` and the norm of the mean ``d`` of its points; moving iff
+    ``m >= tau_m`` and ``|d| >= tau_d`` (and at least ``min_points`` points)."""
+    owner = np.asarray(owner).ravel()
+    sel = owner != 0
+    if not sel.any():
+        return {}
+    ids, inv = np.unique(owner[sel], return_inverse=True)
+    n = np.bincount(inv, minlength=len(ids))
+    mm = np.bincount(inv, weights=np.asarray(m)[sel], minlength=len(ids)) / n
+    dd = np.stack(
+        [np.bincount(inv, weights=np.asarray(d)[sel, c], minlength=len(ids)) for c in range(3)], axis=1
+    ) / n[:, None]
+    dn = np.linalg.norm(dd, axis=1)
+    moving = (mm >= tau_m) & (dn >= tau_d) & (n >= max(int(min_points), 1))
+    return {
+        int(i): MotionScore(float(a), float(b), int(c), bool(f)) for i, a, b, c, f in zip(ids, mm, dn, n, moving)
+    }
+
+
+# --------------------------------------------------------------------------- detector
+
+
+@dataclass
+class _Rec:
+    """One frame in the detector's window."""
+
+    frame: Frame
+    gray: np.ndarray
+    depth: np.ndarray  # float32, NaN where invalid or on a depth edge
+    owner_img: np.ndarray  # mask ids with hand pixels set to 0
+    ids: np.ndarray  # (K,) int64 ascending chain ids alive at this frame (incremental mode)
+    xy: np.ndarray  # (K, 2) float32
+    P: np.ndarray  # (K, 3) world positions, NaN when no valid depth
+
+
+def _gray(rgb: np.ndarray) -> np.ndarray:
+    a = np.asarray(rgb)
+    if a.ndim == 2:
+        return a if a.dtype == np.uint8 else np.clip(a, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(a if a.dtype == np.uint8 else np.clip(a, 0, 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)
+
+
+class MotionDetector:
+    """Streaming Eq. 1-2 scores per input mask id.
+
+    ``push(frame)`` returns the frames whose scores are now ready, each with
+    ``{mask id: MotionScore}`` for the masks of that frame that hold tracked
+    points (masks without points are absent: treat as :data:`NO_MOTION`):
+    in ``causal`` mode the pushed frame at once; in ``lookahead`` mode frame
+    ``t - Dt + 1`` when frame ``t`` arrives. ``flush()`` scores the frames still
+    waiting at the end of the sequence (on shorter windows).
+    """
+
+    def __init__(
+        self,
+        cfg: MotionConfig,
+        intrinsics: CameraIntrinsics,
+        tracker: PointTracker | None = None,
+    ):
+        if cfg.mode not in ("causal", "lookahead"):
+            raise ConfigError(f'motion.mode must be "causal" or "lookahead", got {cfg.mode!r}')
+        if cfg.window < 2:
+            raise ConfigError(f"motion.window must be >= 2, got {cfg.window}")
+        if cfg.grid_size < 1:
+            raise ConfigError(f"motion.grid_size must be >= 1, got {cfg.grid_size}")
+        self.cfg = cfg
+        self.intrinsics = intrinsics
+        self.K_inv = intrinsics.K_inv
+        self.tracker = tracker if tracker is not None else make_point_tracker(cfg)
+        self.incremental = isinstance(self.tracker, IncrementalPointTracker)
+        self._recs: deque[_Rec] = deque()
+        self._next_id = 0
+        self._pending = 0  # lookahead: frames pushed but not scored yet
+        N = cfg.grid_size
+        W, H = intrinsics.width, intrinsics.height
+        gx = (np.arange(N) + 0.5) * W / N - 0.5
+        gy = (np.arange(N) + 0.5) * H / N - 0.5
+        X, Y = np.meshgrid(gx, gy)  # row-major: cell = iy * N + ix
+        self._grid = np.stack([X.ravel(), Y.ravel()], axis=1).astype(np.float32)
+
+    # ---------------------------------------------------------------- helpers
+
+    def _cells(self, xy: np.ndarray) -> np.ndarray:
+        N, W, H = self.cfg.grid_size, self.intrinsics.width, self.intrinsics.height
+        ix = np.clip(np.floor((xy[:, 0] + 0.5) * N / W), 0, N - 1).astype(np.int64)
+        iy = np.clip(np.floor((xy[:, 1] + 0.5) * N / H), 0, N - 1).astype(np.int64)
+        return iy * N + ix
+
+    def _sample(self, rec: _Rec, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest-pixel depth, world position (Eq. 3) and owning mask id of ``xy``."""
+        H, W = rec.depth.shape
+        c = np.clip(np.rint(xy[:, 0]).astype(np.int64), 0, W - 1)
+        r = np.clip(np.rint(xy[:, 1]).astype(np.int64), 0, H - 1)
+        d = rec.depth[r, c].astype(np.float64)
+        P = backproject(xy[:, 0], xy[:, 1], d, self.K_inv, rec.frame.T_world_camera)  # NaN depth -> NaN
+        return d, P, rec.owner_img[r, c]
+
+    def _eligible(self, d: np.ndarray, owner: np.ndarray) -> np.ndarray:
+        lim = self.cfg.max_point_depth_m + self.cfg.seed_depth_margin_m
+        with np.errstate(invalid="ignore"):
+            return (owner != 0) & np.isfinite(d) & (d < lim)
+
+    def _make_rec(self, frame: Frame, edges: np.ndarray | None) -> _Rec:
+        if frame.mask is None or frame.depth is None:
+            raise InputError("motion detection needs a mask and a depth image", None, frame.index)
+        H, W = self.intrinsics.height, self.intrinsics.width
+        if frame.mask.shape != (H, W) or frame.depth.shape != (H, W) or frame.rgb.shape[:2] != (H, W):
+            raise InputError(
+                f"image size {frame.rgb.shape[1]}x{frame.rgb.shape[0]} / mask {frame.mask.shape} / depth "
+                f"{frame.depth.shape} differ from the intrinsics' {W}x{H}",
+                None,
+                frame.index,
+            )
+        depth = np.asarray(frame.depth, dtype=np.float32)
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(depth) & (depth > 0)
+        if edges is None and self.cfg.depth_edge_threshold_m > 0:
+            edges = depth_edges(depth, self.cfg.depth_edge_threshold_m, valid)
+        if edges is not None:
+            valid &= ~edges
+        depth = np.where(valid, depth, np.float32(np.nan))
+        owner = np.asarray(frame.mask)
+        if frame.hand_mask is not None:
+            owner = np.where(frame.hand_mask != 0, 0, owner)
+        empty = np.zeros(0, np.int64)
+        return _Rec(frame, _gray(frame.rgb), depth, owner, empty, np.zeros((0, 2), np.float32), np.zeros((0, 3)))
+
+    def _advance_chains(self, rec: _Rec) -> None:
+        """Incremental mode: move the previous frame's chains into ``rec``,
+        drop duplicates per grid cell (the oldest chain wins), drop chains
+        that left the working depth range, re-seed empty cells."""
+        ids = np.zeros(0, np.int64)
+        xy = np.zeros((0, 2), np.float32)
+        if self._recs and len(self._recs[-1].ids):
+            prev = self._recs[-1]
+            xy1, ok = self.tracker.step(prev.gray, rec.gray, prev.xy)  # type: ignore[attr-defined]
+            ids, xy = prev.ids[ok], np.asarray(xy1, np.float32)[ok]
+            if len(ids):
+                _, first = np.unique(self._cells(xy), return_index=True)  # ids ascending: first = oldest
+                first.sort()
+                ids, xy = ids[first], xy[first]
+            if len(ids):
+                d, _, _ = self._sample(rec, xy)
+                with np.errstate(invalid="ignore"):
+                    far = d >= self.cfg.max_point_depth_m + self.cfg.seed_depth_margin_m
+                ids, xy = ids[~far], xy[~far]
+        free = np.ones(len(self._grid), bool)
+        free[self._cells(xy)] = False
+        cand = self._grid[free]
+        d, _, owner = self._sample(rec, cand)
+        seeds = cand[self._eligible(d, owner)]
+        new_ids = np.arange(self._next_id, self._next_id + len(seeds), dtype=np.int64)
+        self._next_id += len(seeds)
+        rec.ids = np.concatenate([ids, new_ids])
+        rec.xy = np.concatenate([xy, seeds]).astype(np.float32)
+        _, rec.P, _ = self._sample(rec, rec.xy)
+
+    def _trajectories(self, recs: list[_Rec], ref: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World trajectories (L, K, 3) of the points of ``recs[ref]``, their
+        depth and owning mask at the reference frame."""
+        r = recs[ref]
+        if self.incremental:
+            q_ids, q_xy = r.ids, r.xy
+            P = np.full((len(recs), len(q_ids), 3), np.nan)
+            for l, rec in enumerate(recs):
+                if len(rec.ids) == 0 or len(q_ids) == 0:
+                    continue
+                pos = np.clip(np.searchsorted(rec.ids, q_ids), 0, len(rec.ids) - 1)
+                hit = rec.ids[pos] == q_ids
+                P[l, hit] = rec.P[pos[hit]]
+        else:
+            d0, _, own0 = self._sample(r, self._grid)
+            q_xy = self._grid[self._eligible(d0, own0)]
+            P = np.full((len(recs), len(q_xy), 3), np.nan)
+            if len(q_xy):
+                tracks, vis = self.tracker.track([x.gray for x in recs], q_xy, query_frame=ref)
+                for l, rec in enumerate(recs):
+                    _, Pl, _ = self._sample(rec, np.asarray(tracks[l], np.float32))
+                    P[l] = np.where(vis[l][:, None], Pl, np.nan)
+        d_ref, _, owner = self._sample(r, q_xy)
+        return P, d_ref, owner
+
+    def _score(self, recs: list[_Rec], ref: int) -> tuple[Frame, dict[int, MotionScore]]:
+        cfg = self.cfg
+        P, d_ref, owner = self._trajectories(recs, ref)
+        m, d, valid = point_motion_scores(P, cfg.window, cfg.min_valid_steps, cfg.max_step_m)
+        with np.errstate(invalid="ignore"):
+            near = np.isfinite(d_ref) & (d_ref < cfg.max_point_depth_m)
+        owner = np.where(valid & near, owner, 0)
+        return recs[ref].frame, mask_motion_scores(m, d, owner, cfg.tau_m, cfg.tau_d, cfg.min_points_per_mask)
+
+    # ---------------------------------------------------------------- API
+
+    def push(self, frame: Frame, edges: np.ndarray | None = None) -> list[tuple[Frame, dict[int, MotionScore]]]:
+        """Add the next frame; ``edges`` may pass a precomputed depth-edge image."""
+        if self._recs and frame.index <= self._recs[-1].frame.index:
+            raise InputError(
+                f"frames must arrive in increasing order (got {frame.index} after {self._recs[-1].frame.index})",
+                None,
+                frame.index,
+            )
+        rec = self._make_rec(frame, edges)
+        if self.incremental:
+            self._advance_chains(rec)
+        self._recs.append(rec)
+        Dt = self.cfg.window
+        while len(self._recs) > Dt:
+            self._recs.popleft()
+        recs = list(self._recs)
+        if self.cfg.mode == "causal":
+            return [self._score(recs, len(recs) - 1)]
+        self._pending += 1
+        if len(recs) == Dt:
+            self._pending -= 1
+            return [self._score(recs, 0)]
+        return []
+
+    def flush(self) -> list[tuple[Frame, dict[int, MotionScore]]]:
+        """Score the frames still waiting (lookahead mode), on the shorter
+        windows that remain; then reset the detector."""
+        out = []
+        recs = list(self._recs)
+        if self.cfg.mode == "lookahead":
+            for k in range(len(recs) - self._pending, len(recs)):
+                out.append(self._score(recs[k:], 0))
+        self.reset()
+        return out
+
+    def reset(self) -> None:
+        self._recs.clear()
+        self._pending = 0

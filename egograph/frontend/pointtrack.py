@@ -1,0 +1,181 @@
+"""2D point trackers for motion detection (Sec. 3.1.1).
+
+Interface (:class:`PointTracker`): ``track(frames_gray, query_xy, query_frame=0)
+-> (tracks (T, N, 2), visible (T, N))`` -- the CoTracker3-style window call:
+``N`` query points given in frame ``query_frame`` of a window of ``T`` grey
+frames, their positions in every frame, and whether each is still tracked.
+
+Trackers that can also advance points one frame at a time implement
+:class:`IncrementalPointTracker` (``step``); :class:`~egograph.frontend.motion.MotionDetector`
+then keeps persistent point chains and costs one tracker step per frame,
+instead of re-tracking its whole window.
+
+* :class:`LKTracker` (default): OpenCV pyramidal Lucas-Kanade frame to frame,
+  with a forward-backward consistency check.
+* :class:`CoTracker3Tracker`: an adapter for a local CoTracker3 checkpoint
+  (optional; needs torch). The paper's tracker.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol, runtime_checkable
+
+import cv2
+import numpy as np
+
+from egograph.errors import ConfigError
+
+
+@runtime_checkable
+class PointTracker(Protocol):
+    def track(
+        self, frames_gray: list[np.ndarray], query_xy: np.ndarray, query_frame: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class IncrementalPointTracker(PointTracker, Protocol):
+    def step(
+        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def _as_gray_u8(img: np.ndarray) -> np.ndarray:
+    a = np.asarray(img)
+    if a.ndim == 3:
+        a = cv2.cvtColor(a, cv2.COLOR_RGB2GRAY)
+    if a.dtype != np.uint8:
+        a = np.clip(a, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(a)
+
+
+class LKTracker:
+    """Pyramidal Lucas-Kanade (``cv2.calcOpticalFlowPyrLK``) with a
+    forward-backward check: a point is kept when tracking it forward then back
+    returns within ``fb_threshold_px`` of where it started, and it stays inside
+    the image."""
+
+    def __init__(self, win_size: int = 21, max_level: int = 3, fb_threshold_px: float = 1.0):
+        if win_size < 3 or max_level < 0:
+            raise ConfigError(f"motion.lk_win_size must be >= 3 and lk_max_level >= 0, got {win_size}, {max_level}")
+        self.win = (int(win_size), int(win_size))
+        self.max_level = int(max_level)
+        self.fb_threshold_px = float(fb_threshold_px)
+        self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
+
+    def _lk(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q, st, _ = cv2.calcOpticalFlowPyrLK(
+            a, b, p.reshape(-1, 1, 2), None, winSize=self.win, maxLevel=self.max_level, criteria=self._criteria
+        )
+        return q.reshape(-1, 2), st.reshape(-1).astype(bool)
+
+    def step(self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Advance points ``xy`` (K, 2) from ``prev_gray`` to ``next_gray``:
+        ``(xy_next (K, 2) float32, ok (K,) bool)``."""
+        p0 = np.ascontiguousarray(np.asarray(xy, dtype=np.float32).reshape(-1, 2))
+        if len(p0) == 0:
+            return p0.copy(), np.zeros(0, bool)
+        a, b = _as_gray_u8(prev_gray), _as_gray_u8(next_gray)
+        p1, st1 = self._lk(a, b, p0)
+        p0b, st2 = self._lk(b, a, p1)
+        fb = np.linalg.norm(p0b - p0, axis=1)
+        h, w = b.shape[:2]
+        inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+        ok = st1 & st2 & (fb <= self.fb_threshold_px) & inside & np.all(np.isfinite(p1), axis=1)
+        return p1, ok
+
+    def track(
+        self, frames_gray: list[np.ndarray], query_xy: np.ndarray, query_frame: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Chain :meth:`step` from ``query_frame`` forward to the last frame
+        and backward to the first. A point lost once stays lost (its position
+        is frozen at its last tracked value, ``visible`` False)."""
+        T = len(frames_gray)
+        q = np.asarray(query_xy, dtype=np.float32).reshape(-1, 2)
+        if not 0 <= query_frame < T:
+            raise ValueError(f"query_frame {query_frame} outside a window of {T} frames")
+        tracks = np.zeros((T, len(q), 2), np.float32)
+        vis = np.zeros((T, len(q)), bool)
+        tracks[query_frame] = q
+        vis[query_frame] = True
+        for direction in (1, -1):
+            xy, alive = q.copy(), np.ones(len(q), bool)
+            t = query_frame
+            while 0 <= t + direction < T and alive.any():
+                nxt = t + direction
+                idx = np.flatnonzero(alive)
+                p1, ok = self.step(frames_gray[t], frames_gray[nxt], xy[idx])
+                xy[idx[ok]] = p1[ok]
+                alive[idx[~ok]] = False
+                tracks[nxt] = xy
+                vis[nxt] = alive
+                t = nxt
+            while 0 <= t + direction < T:  # everything lost: freeze
+                t += direction
+                tracks[t] = xy
+        return tracks, vis
+
+
+class CoTracker3Tracker:
+    """CoTracker3 (the paper's point tracker) from a local checkpoint.
+
+    ``checkpoint`` is a local file (nothing is downloaded): either a
+    TorchScript export of the model (``torch.jit.load``), or a state dict for
+    the ``cotracker`` package's ``CoTrackerPredictor`` when that package is
+    installed. Both are called as ``model(video (1, T, 3, H, W) float in
+    [0, 255], queries=(1, N, 3) [t, x, y])`` and return ``(tracks (1, T, N, 2),
+    visibility (1, T, N))``. Needs torch.
+    """
+
+    def __init__(self, checkpoint: str | Path, device: str = "cpu"):
+        path = str(checkpoint or "").strip()
+        if not path:
+            raise ConfigError(
+                'motion.cotracker_checkpoint is empty: motion.tracker = "cotracker3" needs the path of a '
+                'local CoTracker3 checkpoint (no downloads at run time), or use motion.tracker = "lk"'
+            )
+        p = Path(path).expanduser()
+        if not p.is_file():
+            raise ConfigError(f"motion.cotracker_checkpoint: {p} does not exist (CoTracker3 checkpoint file)")
+        try:
+            import torch
+        except ImportError:
+            raise ConfigError(
+                "motion.tracker = \"cotracker3\" needs torch: pip install torch==2.13.0"
+            ) from None
+        self._torch = torch
+        self.device = device
+        try:
+            self.model = torch.jit.load(str(p), map_location=device)
+        except Exception:
+            try:
+                from cotracker.predictor import CoTrackerPredictor  # type: ignore[import-not-found]
+            except ImportError:
+                raise ConfigError(
+                    f"motion.cotracker_checkpoint: {p} is not a TorchScript model and the cotracker "
+                    "package is not installed to load it as a state dict"
+                ) from None
+            self.model = CoTrackerPredictor(checkpoint=str(p)).to(device)
+        self.model.eval()
+
+    def track(
+        self, frames_gray: list[np.ndarray], query_xy: np.ndarray, query_frame: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
+        torch = self._torch
+        g = np.stack([_as_gray_u8(f) for f in frames_gray]).astype(np.float32)
+        video = torch.from_numpy(np.repeat(g[:, None], 3, axis=1))[None].to(self.device)
+        q = np.asarray(query_xy, dtype=np.float32).reshape(-1, 2)
+        queries = np.concatenate([np.full((len(q), 1), float(query_frame), np.float32), q], axis=1)
+        with torch.no_grad():
+            tracks, vis = self.model(video, queries=torch.from_numpy(queries)[None].to(self.device))
+        return tracks[0].cpu().numpy().astype(np.float32), vis[0].cpu().numpy().astype(bool)
+
+
+def make_point_tracker(cfg) -> PointTracker:
+    """The tracker named by ``cfg.tracker`` (a :class:`~egograph.config.MotionConfig`)."""
+    if cfg.tracker == "lk":
+        return LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px)
+    if cfg.tracker == "cotracker3":
+        return CoTracker3Tracker(cfg.cotracker_checkpoint)
+    raise ConfigError(f'motion.tracker must be "lk" or "cotracker3", got {cfg.tracker!r}')
