@@ -1,0 +1,62 @@
+"""Symmetric Chamfer distance between bounded point samples (Eq. 4's Chamfer(i, j))."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def subsample(points: np.ndarray, n: int) -> np.ndarray:
+    """At most ``n`` points of ``points`` (N, 3), deterministically: ``n`` evenly
+    strided rows (all rows when N <= n). Track and detection clouds are stored
+    in voxel-key order, so the strided rows cover the whole cloud."""
+    P = np.asarray(points, dtype=np.float64)
+    if n <= 0 or len(P) <= n:
+        return P
+    idx = (np.arange(n, dtype=np.int64) * len(P)) // n
+    return P[idx]
+
+
+def chamfer_distance(
+    P: np.ndarray,
+    Q: np.ndarray,
+    tree_p: cKDTree | None = None,
+    tree_q: cKDTree | None = None,
+) -> float:
+    """Symmetric mean Chamfer distance in metres (Eq. 4's Chamfer(i, j)):
+
+    ``Chamfer(P, Q) = 1/2 (1/|P| sum_{p in P} min_{q in Q} ||p - q|| + 1/|Q| sum_{q in Q} min_{p in P} ||q - p||)``
+
+    (Euclidean, not squared, so that ``lambda_chamfer`` is "per metre").
+    ``tree_p``/``tree_q`` are optional prebuilt ``cKDTree`` s of P/Q. Returns
+    ``inf`` when either set is empty.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    Q = np.asarray(Q, dtype=np.float64)
+    if len(P) == 0 or len(Q) == 0:
+        return float("inf")
+    tp = tree_p if tree_p is not None else cKDTree(P)
+    tq = tree_q if tree_q is not None else cKDTree(Q)
+    d_pq, _ = tq.query(P, k=1)
+    d_qp, _ = tp.query(Q, k=1)
+    return 0.5 * (float(np.mean(d_pq)) + float(np.mean(d_qp)))
+
+
+class SampledCloud:
+    """A point cloud's bounded sample (``chamfer_samples`` points) and its
+    KD-tree, built once and reused for every pair the cloud takes part in."""
+
+    __slots__ = ("points", "_tree")
+
+    def __init__(self, points: np.ndarray, samples: int):
+        self.points = subsample(points, samples)
+        self._tree: cKDTree | None = None
+
+    @property
+    def tree(self) -> cKDTree:
+        if self._tree is None:
+            self._tree = cKDTree(self.points)
+        return self._tree
+
+    def chamfer(self, other: "SampledCloud") -> float:
+        return chamfer_distance(self.points, other.points, self.tree, other.tree)

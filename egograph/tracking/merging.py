@@ -1,0 +1,144 @@
+"""Track merging (Sec. 3.1.4, Eq. 6).
+
+Tracks i, j are merged when their occupied voxels V(P) overlap:
+
+    (|V(P_i)| + |V(P_j)| - |V(P_i u P_j)|) / (|V(P_i)| + |V(P_j)|) > tau.
+
+Since voxel occupancy of a union is the union of occupancies, the numerator is
+``|V(P_i) n V(P_j)|``, so the ratio lies in [0, 1/2] (1/2 for identical voxel
+sets). Candidate pairs come from a voxel -> tracks map: the voxel keys of the
+tracks in play are hashed together (``np.unique``) into a sparse track x voxel
+incidence matrix A, and ``A A^T`` holds exactly the shared-voxel counts of the
+pairs that share at least one voxel; pairs sharing none are never visited.
+
+Only tracks whose points changed this frame ("dirty") can create a new merge,
+so each merging step looks at the dirty tracks and the tracks near them (a
+``cKDTree`` over the point-cloud centroids), never at all pairs.
+
+Choice (documented in ``docs/tracking.md``): two tracks that were ever seen in
+the same frame as separate detections are distinct objects and never merge,
+even when their voxels overlap (e.g. a cup standing in a bowl, a book on a
+shelf board). The kept track is the older one (the smaller id).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from egograph.observations import Merge
+from egograph.tracking.track import Track
+
+
+def merge_ratio(n_i: np.ndarray | int, n_j: np.ndarray | int, n_union: np.ndarray | int) -> np.ndarray:
+    """Eq. 6's left side: ``(|V(P_i)| + |V(P_j)| - |V(P_i u P_j)|) / (|V(P_i)| + |V(P_j)|)`` (0 for empty sets)."""
+    n_i, n_j, n_union = (np.asarray(x, dtype=np.float64) for x in (n_i, n_j, n_union))
+    den = n_i + n_j
+    return np.where(den > 0, (den - n_union) / np.where(den > 0, den, 1.0), 0.0)
+
+
+def shared_voxel_counts(voxel_sets: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For sets of unique voxel keys, the pairs (i < j) that share voxels, their
+    shared counts ``|V_i n V_j|`` and the set sizes ``|V_i|``.
+
+    Returns (pairs (M, 2), intersections (M,), sizes (N,)).
+    """
+    sizes = np.array([len(v) for v in voxel_sets], dtype=np.int64)
+    if len(voxel_sets) < 2 or sizes.sum() == 0:
+        return np.zeros((0, 2), dtype=np.intp), np.zeros(0, dtype=np.int64), sizes
+    keys = np.concatenate(voxel_sets)
+    owner = np.repeat(np.arange(len(voxel_sets)), sizes)
+    _, col = np.unique(keys, return_inverse=True)  # the voxel -> column hash
+    A = sp.csr_matrix((np.ones(len(keys), dtype=np.int64), (owner, col)), shape=(len(voxel_sets), col.max() + 1))
+    C = sp.triu(A @ A.T, k=1).tocoo()
+    order = np.lexsort((C.col, C.row))
+    pairs = np.stack([C.row[order], C.col[order]], axis=1).astype(np.intp)
+    return pairs, C.data[order].astype(np.int64), sizes
+
+
+def merge_candidates(
+    voxel_sets: Sequence[np.ndarray], tau: float, involve: np.ndarray | None = None
+) -> list[tuple[int, int, float]]:
+    """Pairs (i, j, ratio) over Eq. 6's threshold ``tau``, highest ratio first
+    (ties by index). ``involve`` (N,) bool: keep only pairs with at least one
+    flagged member."""
+    pairs, inter, sizes = shared_voxel_counts(voxel_sets)
+    if len(pairs) == 0:
+        return []
+    ni, nj = sizes[pairs[:, 0]], sizes[pairs[:, 1]]
+    ratio = merge_ratio(ni, nj, ni + nj - inter)
+    keep = ratio > tau
+    if involve is not None:
+        keep &= involve[pairs[:, 0]] | involve[pairs[:, 1]]
+    idx = np.flatnonzero(keep)
+    idx = idx[np.lexsort((pairs[idx, 1], pairs[idx, 0], -ratio[idx]))]
+    return [(int(pairs[k, 0]), int(pairs[k, 1]), float(ratio[k])) for k in idx]
+
+
+def co_observed(a: Track, b: Track) -> bool:
+    """Both tracks were seen in one frame (as separate detections, since one
+    detection updates one track)."""
+    small, big = (a, b) if len(a.seen_frames) <= len(b.seen_frames) else (b, a)
+    return not small.seen_frames.isdisjoint(big.seen_frames)
+
+
+def merge_tracks(
+    tracks: dict[int, Track],
+    dirty: set[int],
+    voxel_size: float,
+    tau: float,
+    frame_index: int,
+    max_passes: int = 8,
+) -> list[Merge]:
+    """Apply Eq. 6 around the ``dirty`` tracks, in place: each pass merges the
+    best non-conflicting pairs (a track takes part in one merge per pass), the
+    next pass re-checks the kept tracks. Removed tracks are deleted from
+    ``tracks``; returns the merges in the order performed."""
+    merges: list[Merge] = []
+    dirty = {i for i in dirty if i in tracks}
+    for _ in range(max_passes):
+        if not dirty or len(tracks) < 2:
+            break
+        ids = sorted(tracks)
+        cent = np.array([tracks[i].centroid for i in ids])
+        rad = np.array([tracks[i].radius for i in ids])
+        tree = cKDTree(cent)
+        pos = {tid: k for k, tid in enumerate(ids)}
+        d_idx = np.array([pos[i] for i in sorted(dirty)])
+        reach = rad[d_idx] + rad.max() + 2.0 * voxel_size
+        near = tree.query_ball_point(cent[d_idx], r=reach)
+        local = sorted({ids[k] for hits in near for k in hits} | dirty)
+        if len(local) < 2:
+            break
+        vox = [tracks[i].voxels(voxel_size) for i in local]
+        involve = np.array([i in dirty for i in local])
+        cands = merge_candidates(vox, tau, involve)
+        used: set[int] = set()
+        new_dirty: set[int] = set()
+        for a, b, ratio in cands:
+            ia, ib = local[a], local[b]
+            if ia in used or ib in used or co_observed(tracks[ia], tracks[ib]):
+                continue
+            kept, removed = min(ia, ib), max(ia, ib)
+            m = Merge(kept_id=kept, removed_id=removed, frame_index=int(frame_index), overlap=ratio)
+            tracks[kept].absorb_track(tracks[removed], m)
+            del tracks[removed]
+            used.update((ia, ib))
+            new_dirty.add(kept)
+            merges.append(m)
+        dirty = new_dirty
+    return merges
+
+
+def duplicate_count(track_mask_counts: Mapping[int, Mapping[int, int]]) -> int:
+    """Objects (input mask ids) that are the dominant mask id of two or more
+    tracks: the duplicates Eq. 6 is meant to remove (an evaluation helper)."""
+    dominant: dict[int, int] = {}
+    for counts in track_mask_counts.values():
+        if counts:
+            m = max(sorted(counts), key=lambda k: counts[k])
+            dominant[m] = dominant.get(m, 0) + 1
+    return sum(1 for n in dominant.values() if n >= 2)

@@ -1,0 +1,285 @@
+"""The EgoTrack3D 3D tracker (Sec. 3.1.4): associate (Eq. 4), update (Eq. 5), merge (Eq. 6).
+
+One ``step`` per frame::
+
+    tracker = Tracker(cfg)
+    for frame, detections in frontend.process(frames):
+        result = tracker.step(frame, detections)        # FrameResult
+        estimates = backend.update(result)              # optional
+        tracker.apply_estimates(estimates)              # boxes become the graph's
+
+Determinism: detections are put in a canonical order that depends only on
+their content (pixel count, box centre, 2D box), never on their input mask
+ids, so relabelling the mask ids gives the same tracks (ids 1, 2, ... in
+creation order). Mask ids are only counted (``mask_id_counts``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from egograph.config import Config
+from egograph.errors import InputError
+from egograph.frontend.boxes import canonicalize_box, gravity_aligned_canonical
+from egograph.geometry import invert_pose, transform_points
+from egograph.observations import (
+    Detection,
+    FrameResult,
+    Merge,
+    ObjectEstimate,
+    Observation,
+    TrackState,
+    TrackSummary,
+)
+from egograph.tracking.association import AssociationResult, ObjectSet, associate
+from egograph.tracking.chamfer import SampledCloud
+from egograph.tracking.merging import merge_tracks
+from egograph.tracking.track import Track
+from egograph.types import Frame, OrientedBox
+
+try:  # the front end's noise model (egograph/frontend/noise.py) when present
+    from egograph.frontend.noise import observation_noise as _frontend_noise
+except ImportError:  # pragma: no cover - depends on the front end's presence
+    _frontend_noise = None
+
+
+def fallback_observation_noise(num_points: int, extent: np.ndarray, depth: float) -> tuple[float, float]:
+    """``(sigma_t, sigma_r)`` when the front end provides no noise model: the
+    centre of a partial view is off by a tenth of the largest side plus
+    depth noise ``0.01 z^2 / sqrt(n)``; the rotation by the angle that
+    ``sigma_t`` subtends at the box's half length. Clipped to [5 mm, 0.5 m] and
+    [0.01, pi/2] rad."""
+    e = float(np.max(np.abs(extent)))
+    z = depth if np.isfinite(depth) and depth > 0 else 1.0
+    st = float(np.clip(np.hypot(0.01 * z * z / np.sqrt(max(num_points, 1)), 0.1 * e), 0.005, 0.5))
+    sr = float(np.clip(np.arctan(st / max(e / 2, 1e-6)), 0.01, np.pi / 2))
+    return st, sr
+
+
+def observation_noise(num_points: int, extent: np.ndarray, depth: float) -> tuple[float, float]:
+    """The 1-sigma noise of one box observation (the front end's model, else
+    :func:`fallback_observation_noise`)."""
+    if _frontend_noise is not None:
+        return _frontend_noise(num_points, extent, depth)
+    return fallback_observation_noise(num_points, extent, depth)
+
+
+def _detection_key(det: Detection) -> tuple:
+    c = np.asarray(det.box.center, dtype=np.float64)
+    return (-int(det.pixel_count), *np.round(c, 9).tolist(), *(int(v) for v in det.bbox_2d), len(det.points))
+
+
+def _check_detection(det: Detection, k: int, frame_index: int) -> None:
+    where = f"detection {k} (mask id {det.mask_id})"
+    P = np.asarray(det.points)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
+        raise InputError(f"{where}: points must be (N, 3) with N >= 1, got shape {P.shape}", frame=frame_index)
+    if not np.all(np.isfinite(P)):
+        raise InputError(f"{where}: points contain non-finite values", frame=frame_index)
+    b = det.box
+    c, R, e = (np.asarray(x, dtype=np.float64) for x in (b.center, b.rotation, b.extent))
+    if c.shape != (3,) or R.shape != (3, 3) or e.shape != (3,):
+        raise InputError(f"{where}: box has wrong shapes {c.shape}, {R.shape}, {e.shape}", frame=frame_index)
+    if not (np.all(np.isfinite(c)) and np.all(np.isfinite(R)) and np.all(np.isfinite(e))):
+        raise InputError(f"{where}: box has non-finite values", frame=frame_index)
+    if np.any(e <= 0):
+        raise InputError(f"{where}: box extent must be positive, got {e.tolist()}", frame=frame_index)
+    if det.embedding is not None:
+        q = np.asarray(det.embedding, dtype=np.float64)
+        if q.size == 0 or not np.all(np.isfinite(q)):
+            raise InputError(f"{where}: embedding is empty or non-finite", frame=frame_index)
+
+
+class Tracker:
+    """EgoTrack3D-Dense's tracker over :class:`~egograph.observations.Detection` s.
+
+    ``tracks`` maps track id -> :class:`~egograph.tracking.track.Track`;
+    objects out of view are kept forever.
+    """
+
+    name = "egotrack3d"
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.tracks: dict[int, Track] = {}
+        self.merges: list[Merge] = []
+        self._next_id = 1
+        self._steps = 0
+        self._last_frame = -1
+        self._alias: dict[int, int] = {}  # removed id -> kept id
+        self._embedding_dim: int | None = None
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def _hold(self) -> int:
+        return int(self.cfg.tracker.moving_hold_frames)
+
+    def resolve(self, track_id: int) -> int:
+        """The id a (possibly merged-away) track id lives on as."""
+        while track_id in self._alias:
+            track_id = self._alias[track_id]
+        return track_id
+
+    def _new_track(self, det: Detection, frame_index: int) -> Track:
+        t = Track(
+            self._next_id,
+            det,
+            frame_index,
+            voxel_size=self.cfg.lifting.voxel_size_m,
+            max_points=self.cfg.tracker.max_points_per_track,
+            outlier_quantile=self.cfg.lifting.outlier_quantile,
+            min_extent=self.cfg.lifting.min_extent_m,
+        )
+        self._next_id += 1
+        return t
+
+    def _update_track(self, track: Track, det: Detection, frame_index: int) -> None:
+        track.absorb(det, frame_index, self.cfg.appearance.alpha, self._hold)
+
+    def _associate(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
+        n = self.cfg.association.chamfer_samples
+        tsets = ObjectSet.build(
+            [self.tracks[i].box for i in ids],
+            [self.tracks[i].cloud(n) for i in ids],
+            [self.tracks[i].embedding for i in ids],
+        )
+        dsets = ObjectSet.build(
+            [d.box for d in dets], [SampledCloud(d.points, n) for d in dets], [d.embedding for d in dets]
+        )
+        tree = cKDTree(tsets.centers) if len(ids) else None
+        return associate(tsets, dsets, self.cfg.association, tree)
+
+    def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
+        tc = self.cfg.tracker
+        return merge_tracks(self.tracks, dirty, tc.merge_voxel_size_m, tc.merge_tau, frame_index)
+
+    @property
+    def _merging(self) -> bool:
+        return bool(self.cfg.tracker.merge)
+
+    def _observation(self, track: Track, det: Detection, frame: Frame, first: bool) -> Observation:
+        """The detection's box in the camera frame, its axes canonicalised against
+        the track's current rotation (the first one: gravity aligned)."""
+        box = gravity_aligned_canonical(det.box) if first else canonicalize_box(det.box, track.R_ref)
+        T_camera_world = invert_pose(frame.T_world_camera)
+        depth = float(np.median(transform_points(T_camera_world, det.points)[:, 2]))
+        st, sr = observation_noise(len(det.points), box.extent, depth)
+        return Observation(
+            track_id=track.track_id,
+            frame_index=int(frame.index),
+            timestamp_ns=int(frame.timestamp_ns),
+            T_camera_object=T_camera_world @ box.pose,
+            extent=np.asarray(box.extent, dtype=np.float64).copy(),
+            sigma_t=float(st),
+            sigma_r=float(sr),
+            moving=bool(det.moving),
+            num_points=int(len(det.points)),
+            weight=float(det.confidence),
+        )
+
+    def _check(self, frame: Frame, detections: list[Detection]) -> None:
+        T = np.asarray(frame.T_world_camera, dtype=np.float64)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise InputError(f"camera pose must be a finite 4x4 matrix, got shape {T.shape}", frame=frame.index)
+        for k, d in enumerate(detections):
+            _check_detection(d, k, frame.index)
+            if d.embedding is not None:
+                dim = int(np.asarray(d.embedding).size)
+                if self._embedding_dim is None:
+                    self._embedding_dim = dim
+                elif dim != self._embedding_dim:
+                    raise InputError(
+                        f"detection {k} (mask id {d.mask_id}): embedding has {dim} values, "
+                        f"earlier ones had {self._embedding_dim}",
+                        frame=frame.index,
+                    )
+
+    # ------------------------------------------------------------------ API
+    def step(self, frame: Frame, detections: list[Detection]) -> FrameResult:
+        """Track one frame: associate (Eq. 4), update (Eq. 5), start new tracks,
+        merge (Eq. 6). Returns the frame's :class:`FrameResult`."""
+        self._check(frame, detections)
+        fi = int(frame.index)
+        dets = sorted(detections, key=_detection_key)
+        timings: dict[str, float] = {}
+
+        t0 = time.perf_counter()
+        ids = sorted(self.tracks)
+        assoc = self._associate(ids, dets)
+        t1 = time.perf_counter()
+        timings["association"] = (t1 - t0) * 1e3
+
+        observations: list[Observation] = []
+        dirty: set[int] = set()
+        for ti, dj in assoc.matches:
+            track = self.tracks[ids[ti]]
+            det = dets[dj]
+            observations.append(self._observation(track, det, frame, first=False))
+            self._update_track(track, det, fi)
+            dirty.add(track.track_id)
+        for dj in assoc.unmatched_detections:
+            track = self._new_track(dets[dj], fi)
+            self.tracks[track.track_id] = track
+            observations.append(self._observation(track, dets[dj], frame, first=True))
+            dirty.add(track.track_id)
+        t2 = time.perf_counter()
+        timings["update"] = (t2 - t1) * 1e3
+
+        merges: list[Merge] = []
+        if self._merging and self._steps % max(int(self.cfg.tracker.merge_every), 1) == 0:
+            merges = self._merge(dirty, fi)
+            for m in merges:
+                self._alias[m.removed_id] = m.kept_id
+            self.merges.extend(merges)
+            if merges:
+                observations = self._remap_observations(observations, frame)
+        timings["merging"] = (time.perf_counter() - t2) * 1e3
+
+        self._steps += 1
+        self._last_frame = fi
+        return FrameResult(
+            frame_index=fi,
+            timestamp_ns=int(frame.timestamp_ns),
+            T_world_camera=np.asarray(frame.T_world_camera, dtype=np.float64).copy(),
+            tracks=self.states(fi),
+            observations=observations,
+            merges=merges,
+            num_detections=len(detections),
+            timings_ms=timings,
+        )
+
+    def _remap_observations(self, observations: list[Observation], frame: Frame) -> list[Observation]:
+        """Observations of tracks merged away this frame go to the kept track,
+        their axes re-canonicalised against the kept track's rotation."""
+        out = []
+        for ob in observations:
+            kept = self.resolve(ob.track_id)
+            if kept == ob.track_id:
+                out.append(ob)
+                continue
+            T_world_object = frame.T_world_camera @ ob.T_camera_object
+            box = canonicalize_box(OrientedBox.from_pose(T_world_object, ob.extent), self.tracks[kept].R_ref)
+            ob.track_id = kept
+            ob.T_camera_object = invert_pose(frame.T_world_camera) @ box.pose
+            ob.extent = np.asarray(box.extent, dtype=np.float64).copy()
+            out.append(ob)
+        return out
+
+    def apply_estimates(self, estimates: dict[int, ObjectEstimate]) -> None:
+        """Adopt the back end's estimates: each track's box (and centre
+        covariance) becomes the graph's until its points next change; the next
+        association uses it. Estimates of merged-away ids are ignored."""
+        for tid, est in (estimates or {}).items():
+            t = self.tracks.get(int(tid))
+            if t is not None:
+                t.apply_estimate(est, self._last_frame)
+
+    def states(self, frame_index: int) -> list[TrackState]:
+        """Every track's state (sorted by id) as of ``frame_index``."""
+        return [self.tracks[i].state(frame_index, self._hold) for i in sorted(self.tracks)]
+
+    def summaries(self) -> list[TrackSummary]:
+        return [self.tracks[i].summary(self._hold) for i in sorted(self.tracks)]

@@ -1,0 +1,66 @@
+"""Voxel grids over point clouds: packed integer voxel keys V(P) (Eq. 6) and
+voxel downsampling with a bound on the number of points (Eq. 5's re-downsampling)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+_BITS = 21  # per axis: +-2^20 voxels (+-31 km at 3 cm)
+_OFFSET = 1 << (_BITS - 1)
+_MASK = (1 << _BITS) - 1
+
+
+def _cells(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    P = np.asarray(points, dtype=np.float64)
+    if voxel_size <= 0:
+        raise ValueError(f"voxel size must be > 0, got {voxel_size}")
+    ijk = np.floor(P / voxel_size).astype(np.int64)
+    if len(ijk) and (ijk.min() < -_OFFSET or ijk.max() >= _OFFSET):
+        raise ValueError(
+            f"points span more than +-{_OFFSET} voxels of {voxel_size} m; are they in metres?"
+        )
+    return ijk
+
+
+def pack_cells(ijk: np.ndarray) -> np.ndarray:
+    """Pack integer voxel coordinates (N, 3) into one int64 key each (lexicographic in x, y, z)."""
+    ijk = np.asarray(ijk, dtype=np.int64) + _OFFSET
+    return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
+
+
+def unpack_keys(keys: np.ndarray) -> np.ndarray:
+    keys = np.asarray(keys, dtype=np.int64)
+    return np.stack([(keys >> (2 * _BITS)) & _MASK, (keys >> _BITS) & _MASK, keys & _MASK], axis=1) - _OFFSET
+
+
+def voxel_keys(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    """``V(P)``: the sorted unique keys of the voxels of side ``voxel_size`` that ``points`` occupy."""
+    if len(points) == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.unique(pack_cells(_cells(points, voxel_size)))
+
+
+def voxel_downsample(points: np.ndarray, voxel_size: float) -> np.ndarray:
+    """One point per occupied voxel (the centroid of its points), in voxel-key
+    order, so the result does not depend on the order of the input points."""
+    P = np.asarray(points, dtype=np.float64)
+    if len(P) == 0:
+        return P.reshape(0, 3)
+    keys, inv, counts = np.unique(pack_cells(_cells(P, voxel_size)), return_inverse=True, return_counts=True)
+    out = np.empty((len(keys), 3))
+    for a in range(3):
+        out[:, a] = np.bincount(inv, weights=P[:, a], minlength=len(keys)) / counts
+    return out
+
+
+def bounded_downsample(points: np.ndarray, voxel_size: float, max_points: int) -> tuple[np.ndarray, float]:
+    """Voxel-downsample ``points`` and, while more than ``max_points`` remain,
+    re-voxelise the result with a coarser grid (the side grows by
+    ``sqrt(n / max_points)``: the count of a surface-like cloud falls with the
+    square of the voxel side). Returns the points and the voxel size used."""
+    P = voxel_downsample(points, voxel_size)
+    size = float(voxel_size)
+    while max_points > 0 and len(P) > max_points:
+        size *= max(np.sqrt(len(P) / max_points), 1.05)
+        P = voxel_downsample(P, size)
+    return P, size
