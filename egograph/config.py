@@ -89,6 +89,11 @@ class TrackerConfig:
     merge_tau: float = 0.3  # tau of Eq. 6
     merge_every: int = 1  # frames between merge checks
     moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
+    # OSNOM-style Lift-Match-Keep baseline (pipeline.tracker = "osnom"): one 3D point per object
+    osnom_lambda_dist: float = 1.0  # cost per metre between the object's point and the detection's
+    osnom_lambda_feat: float = 0.5  # cost weight of (1 - cosine similarity)
+    osnom_gate_m: float = 0.5  # detections farther than this never match
+    osnom_max_cost: float = 0.6  # pairs above this cost are never assigned
 
 
 @dataclass
