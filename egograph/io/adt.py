@@ -359,13 +359,17 @@ class AdtSequence:
                 raise InputError(f"no valid record at t={t} ns", self.src / name, index)
         sync = FrameSync(index, t, int(dep.dt_ns()), int(seg.dt_ns()), tq, clamped)
         self.sync[index] = sync
-        for dt, name in ((sync.depth_dt_ns, "depth_images.vrs"), (sync.segmentation_dt_ns, "segmentations.vrs")):
+        for dt, name, what in (
+            (sync.depth_dt_ns, "depth_images.vrs", "depth"),
+            (sync.segmentation_dt_ns, "segmentations.vrs", "segmentation"),
+        ):
             if abs(dt) > SYNC_WARN_NS:
                 self._note(
                     index,
                     name,
                     f"{self.src / name}, frame {index}: nearest record is {dt / 1e6:+.3f} ms from the RGB time "
-                    f"({name.split('_')[0].split('.')[0]} matched by nearest timestamp)",
+                    f"(no closer {what} record; matched by nearest timestamp, so this frame's {what} "
+                    "was captured at another pose)",
                 )
 
         rgb_raw = np.asarray(img.data().to_numpy_array())

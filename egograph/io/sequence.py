@@ -71,59 +71,93 @@ def write_tum_line(timestamp_ns: int, T: np.ndarray) -> str:
     return format_timestamp_ns(timestamp_ns) + " " + " ".join(f"{v:.9f}" for v in vals)
 
 
-def read_poses_file(path: Path, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Read a TUM file ``timestamp tx ty tz qx qy qz qw`` (seconds) into
-    ``(timestamps_ns (N,), T_world_camera (N, 4, 4))``.
-
-    With ``check``, every pose must be finite and its quaternion of unit norm,
-    and timestamps strictly increasing; the error names the line (= frame).
+def scan_poses_file(path: Path) -> tuple[np.ndarray, np.ndarray, list[InputError]]:
+    """Parse a TUM file ``timestamp tx ty tz qx qy qz qw`` (seconds) without
+    stopping at the first problem: ``(timestamps_ns (N,), T (N, 4, 4),
+    problems)``, one :class:`InputError` per bad line (naming the line and the
+    frame = pose index). The arrays stay aligned with frame numbers: a line
+    that cannot be parsed gives a NaN pose and repeats the previous timestamp
+    (0 for the first); poses with non-finite values are NaN, non-unit
+    quaternions (a non-orthonormal rotation) are normalised; all are reported,
+    as are timestamps that do not increase strictly.
     """
+    stamps, poses, problems = _scan_poses(path)
+    return stamps, poses, [e for _, e in problems]
+
+
+def _scan_poses(path: Path) -> tuple[np.ndarray, np.ndarray, list[tuple[bool, InputError]]]:
+    """:func:`scan_poses_file`, each problem tagged ``structural`` (the line could not be parsed)."""
     path = Path(path)
     if not path.is_file():
-        raise InputError("file is missing", path)
+        return np.zeros(0, np.int64), np.zeros((0, 4, 4)), [(True, InputError("file is missing", path))]
     stamps: list[int] = []
     poses: list[np.ndarray] = []
+    problems: list[tuple[bool, InputError]] = []  # (structural, error)
+    last_ts: int | None = None
+    frame = 0
     with open(path) as f:
         for lineno, line in enumerate(f, start=1):
             s = line.strip()
             if not s or s.startswith("#"):
                 continue
             parts = s.replace(",", " ").split()
-            frame = len(stamps)
+            this = frame
+            frame += 1
             if len(parts) != 8:
-                raise InputError(
-                    f"line {lineno}: expected 8 values (timestamp tx ty tz qx qy qz qw), got {len(parts)}",
-                    path,
-                    frame,
-                )
+                problems.append((True, InputError(
+                    f"line {lineno}: expected 8 values (timestamp tx ty tz qx qy qz qw), got {len(parts)}", path, this
+                )))
+                stamps.append(last_ts or 0)
+                poses.append(np.full((4, 4), np.nan))
+                continue
             try:
                 ts = parse_timestamp_ns(parts[0])
                 vals = np.array([float(v) for v in parts[1:]], dtype=np.float64)
             except ValueError as e:
-                raise InputError(f"line {lineno}: {e}", path, frame) from None
-            if check:
-                if not np.all(np.isfinite(vals)):
-                    raise InputError(f"line {lineno}: pose has non-finite values", path, frame)
+                problems.append((True, InputError(f"line {lineno}: {e}", path, this)))
+                stamps.append(last_ts or 0)
+                poses.append(np.full((4, 4), np.nan))
+                continue
+            if not np.all(np.isfinite(vals)):
+                problems.append((False, InputError(f"line {lineno}: pose has non-finite values (NaN or inf)", path, this)))
+                T = np.full((4, 4), np.nan)
+            else:
                 qn = np.linalg.norm(vals[3:])
                 if abs(qn - 1.0) > 1e-3:
-                    raise InputError(
-                        f"line {lineno}: quaternion norm {qn:.6f} is not 1 (rotation not orthonormal)",
-                        path,
-                        frame,
-                    )
-                if stamps and ts <= stamps[-1]:
-                    raise InputError(
-                        f"line {lineno}: timestamp {parts[0]} is not after the previous one "
-                        "(timestamps must increase strictly)",
-                        path,
-                        frame,
-                    )
-            q = vals[3:] / max(np.linalg.norm(vals[3:]), 1e-300)
+                    problems.append((False, InputError(
+                        f"line {lineno}: quaternion norm {qn:.6f} is not 1 (rotation not orthonormal)", path, this
+                    )))
+                q = vals[3:] / max(qn, 1e-300)
+                T = pose_from_tq(vals[:3], np.array([q[3], q[0], q[1], q[2]]))
+            if last_ts is not None and ts <= last_ts:
+                problems.append((False, InputError(
+                    f"line {lineno}: timestamp {parts[0]} is not after the previous one "
+                    "(timestamps must increase strictly)",
+                    path,
+                    this,
+                )))
+            last_ts = ts
             stamps.append(ts)
-            poses.append(pose_from_tq(vals[:3], np.array([q[3], q[0], q[1], q[2]])))
-    if not poses:
-        raise InputError("no poses in file", path)
-    return np.array(stamps, dtype=np.int64), np.stack(poses)
+            poses.append(T)
+    if frame == 0:
+        problems.append((True, InputError("no poses in file", path)))
+    T_all = np.stack(poses) if poses else np.zeros((0, 4, 4))
+    return np.array(stamps, dtype=np.int64), T_all, problems
+
+
+def read_poses_file(path: Path, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Read a TUM file ``timestamp tx ty tz qx qy qz qw`` (seconds) into
+    ``(timestamps_ns (N,), T_world_camera (N, 4, 4))``.
+
+    With ``check``, every pose must be finite and its quaternion of unit norm,
+    and timestamps strictly increasing; the error names the line (= frame).
+    Without it only unparseable lines are errors.
+    """
+    stamps, poses, problems = _scan_poses(Path(path))
+    for structural, err in problems:
+        if check or structural:
+            raise err
+    return stamps, poses
 
 
 # --------------------------------------------------------------------------- images
@@ -158,6 +192,85 @@ def _find(folder: Path, stem: str, exts: tuple[str, ...]) -> Path | None:
         if p.is_file():
             return p
     return None
+
+
+# --------------------------------------------------------------------------- per-file readers
+# One function per file kind, shared by Sequence and egograph.io.validate so
+# that the validator applies exactly the reader's rules. ``size`` is (width,
+# height) from intrinsics.json, or None to skip the size check.
+
+
+def _check_size(arr: np.ndarray, size: tuple[int, int] | None, path: Path, index: int) -> None:
+    if size is None:
+        return
+    h, w = arr.shape[:2]
+    if (w, h) != tuple(size):
+        raise InputError(f"image is {w}x{h} but intrinsics.json says {size[0]}x{size[1]}", path, index)
+
+
+def find_frame_file(folder: Path, index: int, exts: tuple[str, ...]) -> Path:
+    """The file of frame ``index`` in ``folder`` (first extension that exists);
+    raises :class:`InputError` (naming the first candidate) when none does."""
+    p = _find(folder, frame_name(index), exts)
+    if p is None:
+        raise InputError("file is missing", folder / f"{frame_name(index)}{exts[0]}", index)
+    return p
+
+
+def read_rgb_file(p: Path, index: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """RGB image (H, W, 3) uint8, RGB order, from a PNG/JPEG."""
+    img = _imread(p, index, cv2.IMREAD_UNCHANGED)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] not in (3, 4):
+        raise InputError(f"RGB image must be 8-bit with 3 channels, got {img.dtype} {img.shape}", p, index)
+    _check_size(img, size, p, index)
+    return cv2.cvtColor(img, cv2.COLOR_BGRA2RGB if img.shape[2] == 4 else cv2.COLOR_BGR2RGB)
+
+
+def read_depth_file(p: Path, index: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Depth (H, W) float32 metres from uint16 millimetre PNG or float .npy."""
+    if p.suffix == ".png":
+        raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+        if raw.dtype != np.uint16 or raw.ndim != 2:
+            raise InputError(f"depth PNG must be single-channel uint16 millimetres, got {raw.dtype} {raw.shape}", p, index)
+        depth = raw.astype(np.float32) / np.float32(DEPTH_SCALE_MM)
+    else:
+        depth = _npyread(p, index)
+        if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
+            raise InputError(f"depth .npy must be a 2D float array in metres, got {depth.dtype} {depth.shape}", p, index)
+        depth = depth.astype(np.float32, copy=False)
+    _check_size(depth, size, p, index)
+    return depth
+
+
+def read_mask_file(p: Path, index: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Instance ids (H, W) int32 from uint8/uint16 PNG or integer .npy."""
+    if p.suffix == ".png":
+        raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+        if raw.ndim != 2 or raw.dtype not in (np.uint8, np.uint16):
+            raise InputError(f"mask PNG must be single-channel uint8/uint16 ids, got {raw.dtype} {raw.shape}", p, index)
+    else:
+        raw = _npyread(p, index)
+        if raw.ndim != 2 or not np.issubdtype(raw.dtype, np.integer):
+            raise InputError(f"mask .npy must be a 2D integer array, got {raw.dtype} {raw.shape}", p, index)
+    _check_size(raw, size, p, index)
+    return raw.astype(np.int32)
+
+
+def read_hand_file(p: Path, index: int, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Hand mask (H, W) uint8 from a single-channel 8-bit PNG."""
+    raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
+    if raw.ndim != 2 or raw.dtype != np.uint8:
+        raise InputError(f"hand mask must be a single-channel uint8 PNG, got {raw.dtype} {raw.shape}", p, index)
+    _check_size(raw, size, p, index)
+    return raw
+
+
+def read_points_file(p: Path, index: int) -> np.ndarray:
+    """Sparse world points (N, 3) float32 from .npy."""
+    pts = _npyread(p, index)
+    if pts.ndim != 2 or pts.shape[1] != 3 or not (np.issubdtype(pts.dtype, np.floating) or np.issubdtype(pts.dtype, np.integer)):
+        raise InputError(f"sparse points must be a numeric (N, 3) array, got {pts.dtype} {pts.shape}", p, index)
+    return pts.astype(np.float32, copy=False)
 
 
 # --------------------------------------------------------------------------- boxes
@@ -339,81 +452,38 @@ class Sequence:
             self._gt = read_ground_truth(self.root)
         return self._gt  # type: ignore[return-value]
 
-    def _check_size(self, arr: np.ndarray, path: Path, index: int) -> None:
-        h, w = arr.shape[:2]
-        if (w, h) != (self.intrinsics.width, self.intrinsics.height):
-            raise InputError(
-                f"image is {w}x{h} but intrinsics.json says {self.intrinsics.width}x{self.intrinsics.height}",
-                path,
-                index,
-            )
+    @property
+    def size(self) -> tuple[int, int]:
+        """(width, height) of every image, from intrinsics.json."""
+        return (self.intrinsics.width, self.intrinsics.height)
 
     def read_rgb(self, index: int) -> np.ndarray:
-        p = _find(self.root / "rgb", frame_name(index), (".png", ".jpg"))
-        if p is None:
-            raise InputError("file is missing", self.root / "rgb" / f"{frame_name(index)}.png", index)
-        img = _imread(p, index, cv2.IMREAD_COLOR)
-        self._check_size(img, p, index)
-        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+        p = find_frame_file(self.root / "rgb", index, (".png", ".jpg"))
+        return read_rgb_file(p, index, self.size)
 
     def read_depth(self, index: int) -> np.ndarray | None:
         folder = self.root / "depth"
         if not folder.is_dir():
             return None
-        p = _find(folder, frame_name(index), (".png", ".npy"))
-        if p is None:
-            raise InputError("file is missing", folder / f"{frame_name(index)}.png", index)
-        if p.suffix == ".png":
-            raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
-            if raw.dtype != np.uint16 or raw.ndim != 2:
-                raise InputError(f"depth PNG must be single-channel uint16 millimetres, got {raw.dtype} {raw.shape}", p, index)
-            depth = raw.astype(np.float32) / np.float32(DEPTH_SCALE_MM)
-        else:
-            depth = _npyread(p, index)
-            if depth.ndim != 2 or not np.issubdtype(depth.dtype, np.floating):
-                raise InputError(f"depth .npy must be a 2D float array in metres, got {depth.dtype} {depth.shape}", p, index)
-            depth = depth.astype(np.float32, copy=False)
-        self._check_size(depth, p, index)
-        return depth
+        return read_depth_file(find_frame_file(folder, index, (".png", ".npy")), index, self.size)
 
     def read_mask(self, index: int, folder_name: str | None = None) -> np.ndarray | None:
         folder = self.root / (folder_name or self.mask_dir)
         if not folder.is_dir():
             return None
-        p = _find(folder, frame_name(index), (".png", ".npy"))
-        if p is None:
-            raise InputError("file is missing", folder / f"{frame_name(index)}.png", index)
-        if p.suffix == ".png":
-            raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
-            if raw.ndim != 2 or raw.dtype not in (np.uint8, np.uint16):
-                raise InputError(f"mask PNG must be single-channel uint8/uint16 ids, got {raw.dtype} {raw.shape}", p, index)
-        else:
-            raw = _npyread(p, index)
-            if raw.ndim != 2 or not np.issubdtype(raw.dtype, np.integer):
-                raise InputError(f"mask .npy must be a 2D integer array, got {raw.dtype} {raw.shape}", p, index)
-        self._check_size(raw, p, index)
-        return raw.astype(np.int32)
+        return read_mask_file(find_frame_file(folder, index, (".png", ".npy")), index, self.size)
 
     def read_hand_mask(self, index: int) -> np.ndarray | None:
         folder = self.root / "hands"
         if not folder.is_dir():
             return None
-        p = folder / f"{frame_name(index)}.png"
-        raw = _imread(p, index, cv2.IMREAD_UNCHANGED)
-        if raw.ndim != 2:
-            raise InputError(f"hand mask must be single-channel, got shape {raw.shape}", p, index)
-        self._check_size(raw, p, index)
-        return raw.astype(np.uint8)
+        return read_hand_file(find_frame_file(folder, index, (".png",)), index, self.size)
 
     def read_points(self, index: int) -> np.ndarray | None:
         folder = self.root / "points"
         if not folder.is_dir():
             return None
-        p = folder / f"{frame_name(index)}.npy"
-        pts = _npyread(p, index)
-        if pts.ndim != 2 or pts.shape[1] != 3:
-            raise InputError(f"sparse points must be (N, 3), got {pts.shape}", p, index)
-        return pts.astype(np.float32, copy=False)
+        return read_points_file(find_frame_file(folder, index, (".npy",)), index)
 
     def frame(self, index: int) -> Frame:
         if not 0 <= index < len(self):
