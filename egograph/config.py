@@ -105,11 +105,13 @@ class BackendConfig:
     camera_prior_sigma_r: float = 0.01  # radians
     odometry_sigma_t: float = 0.005  # metres per frame, relative-pose (odometry) factors
     odometry_sigma_r: float = 0.002
-    motion_sigma_t: float = 0.05  # random walk of moving objects, metres per sqrt(second)
-    motion_sigma_r: float = 0.5  # radians per sqrt(second)
+    motion_sigma_t: float = 0.5  # random walk of moving (hand-held) objects, metres per sqrt(second)
+    motion_sigma_r: float = 2.0  # radians per sqrt(second)
     fusion_sigma: float = 1e-3  # tight Between for landmark fusion
     lag_frames: int = 60  # window of the fixed-lag smoother (online-slam)
-    static_obs_every: int = 1  # add a factor for a still static object every k-th observation
+    static_obs_every: int = 10  # trusted cameras: summarise a still static object's observations into one factor per k
+    slam_obs_every: int = 3  # camera variables: a factor for every k-th observation of a still static object
+    trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" (docs/backend.md)
     relinearize_threshold: float = 0.01
     covariances: bool = True
     optimize_cameras_offline: bool = False

@@ -1,0 +1,422 @@
+"""``ObjectLayer``: egograph's object factors, added to any GTSAM graph.
+
+The layer owns the per-track bookkeeping of the object map (static segments,
+moving chains, fusions, extents) and turns each :class:`FrameResult` into
+built-in GTSAM factors and initial values. It never optimises: the caller's
+solver does (egograph's own estimators, or a SLAM system's
+``gtsam.ISAM2`` / ``NonlinearFactorGraph``). Keys follow :mod:`factors.keys`
+with caller-chosen symbols, camera keys come from the caller's
+``camera_key(frame)`` (or, with ``camera_key=None``, cameras are trusted
+constants and each observation becomes a prior ``X̂_t ∘ Z`` on the object).
+
+Per track j (paper/issue notation):
+
+* static: one landmark L(j) per static segment; observations
+  ``Between(X(t), L(j), Z)`` (or the prior ``X̂_t ∘ Z``), robust noise scaled
+  by the front end's ``sigma_t``/``sigma_r``;
+* moving: one node O(j,t) per observed frame while ``moving``, chained by a
+  random walk ``Between(O(j,t'), O(j,t), I)`` with ``sigma sqrt(dt)``; the
+  first node is linked to the landmark before the motion, and when it stops
+  a NEW landmark L(j, s+1) is linked to the last node;
+* merge (``Merge(kept, removed)``): a tight ``Between(kept, removed, D)``,
+  ``D`` the box-axis relabelling between their estimates.
+
+Repeated observations of a still static object carry little new
+information: with trusted cameras they are summarised (``static_obs_every``,
+:func:`~egograph.backend.summary.summarise_poses`: one prior with the
+summed information, emitted after 1, 1, 2, 4, ... then every k observations);
+with camera variables every ``slam_obs_every``-th observation gets a factor.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Callable
+
+import gtsam
+import numpy as np
+
+from egograph.config import BackendConfig
+from egograph.geometry import is_valid_pose
+from egograph.observations import FrameResult, Observation
+from egograph.backend.summary import closest_axis_permutation, summarise_poses
+from factors.keys import MAX_TRACK_ID, KeyScheme
+from factors.noise import pose_sigmas, random_walk_sigmas, robust_kernel, sigmas_valid
+from factors.records import FactorRecord, to_factor
+
+log = logging.getLogger("egograph.backend")
+
+_OBS_KINDS = ("object_prior", "object_obs")
+
+
+@dataclass
+class _Track:
+    track_id: int
+    moving: bool
+    key: int  # current key: L(j, segment) or O(j, t)
+    segment: int = 0
+    last_frame: int = -1
+    last_ns: int = 0
+    n_graph: int = 0  # observations of the current static segment already in the graph
+    n_seen: int = 0  # observations of the current static segment seen
+    buffer: list = field(default_factory=list)  # pending (frame, T_world, sigma_t, sigma_r, weight)
+    extent_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    extent_w: float = 0.0
+    history: list = field(default_factory=list)  # (frame, key, moving) in time order
+    first_frame: int = 0
+    merged_into: int | None = None
+
+    @property
+    def extent(self) -> np.ndarray:
+        return self.extent_sum / max(self.extent_w, 1e-12)
+
+
+@dataclass
+class LayerUpdate:
+    """What one :meth:`ObjectLayer.add_frame` call added."""
+
+    records: list[FactorRecord] = field(default_factory=list)  # in the order they were added to the graph
+    new_keys: list[int] = field(default_factory=list)  # keys whose initial value went into ``values``
+    touched_keys: set[int] = field(default_factory=set)  # object keys with new factors
+    observed_tracks: set[int] = field(default_factory=set)
+    merged: list[tuple[int, int]] = field(default_factory=list)  # (kept, removed)
+    dropped: list[tuple[int, int, str]] = field(default_factory=list)  # (frame, track, reason)
+
+
+@dataclass
+class MergeRecord:
+    frame: int
+    kept: int
+    removed: int
+    kept_key: int
+    removed_key: int
+    D: np.ndarray  # T_kept_removed (pure rotation)
+
+
+class ObjectLayer:
+    """Egograph's object factors inside a caller-owned GTSAM graph.
+
+    >>> layer = ObjectLayer(cfg.backend, object_symbol="o", camera_key=lambda f: X(f))
+    >>> graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    >>> layer.add_frame(result, graph, values)  # then isam.update(graph, values)
+
+    ``camera_key=None``: trusted cameras (observations become priors on the
+    object keys). ``motion_symbol=None``: moving nodes share ``object_symbol``.
+    Feed the solver's estimates back with :meth:`set_poses` (the layer uses
+    them to initialise new nodes and to relabel box axes at merges).
+    """
+
+    def __init__(
+        self,
+        cfg: BackendConfig | None = None,
+        object_symbol: str = "o",
+        motion_symbol: str | None = None,
+        camera_key: Callable[[int], int] | None = None,
+        keep_raw: bool = False,
+        summarise: bool | None = None,
+    ) -> None:
+        self.cfg = cfg or BackendConfig()
+        self.keys = KeyScheme(object_symbol=object_symbol, motion_symbol=motion_symbol)
+        self.camera_key = camera_key
+        self.kernel = robust_kernel(self.cfg.robust_kernel, self.cfg.robust_k)
+        # summaries are priors in the world frame: only with trusted cameras
+        self.summarise = camera_key is None and summarise is not False
+        self.every = max(1, int(self.cfg.static_obs_every if self.summarise else self.cfg.slam_obs_every))
+        self.keep_raw = keep_raw
+        self.tracks: dict[int, _Track] = {}
+        self.poses: dict[int, np.ndarray] = {}  # last known pose of every key the layer created
+        self.inserted: set[int] = set()  # keys whose initial value the solver has
+        self.structure: list[FactorRecord] = []  # motion / link / fusion records, all of them
+        self.raw: list[tuple] = []  # keep_raw: (frame, track, key, Z, T_world_camera, sigma_t, sigma_r, weight)
+        self.merges: list[MergeRecord] = []
+        self.dropped: list[tuple[int, int, str]] = []
+        self.n_observations = 0
+
+    # ------------------------------------------------------------------ API
+    def add_frame(
+        self,
+        result: FrameResult,
+        graph: gtsam.NonlinearFactorGraph | None,
+        values: gtsam.Values | None,
+        T_world_camera: np.ndarray | None = None,
+    ) -> LayerUpdate:
+        """Add the factors and new initial values of one frame's observations
+        and merges to ``graph`` / ``values``. ``T_world_camera``: the camera
+        pose to initialise new object nodes with (default the input pose)."""
+        up = LayerUpdate()
+        t = int(result.frame_index)
+        T_wc = np.asarray(result.T_world_camera if T_world_camera is None else T_world_camera, dtype=np.float64)
+        bad = is_valid_pose(T_wc, tol=1e-3)
+        if bad is not None:
+            for obs in result.observations:
+                self._drop(up, t, obs.track_id, f"camera pose invalid ({bad})")
+            return up
+        for obs in result.observations:
+            reason = self._invalid(obs, t)
+            if reason is not None:
+                self._drop(up, t, getattr(obs, "track_id", -1), reason)
+                continue
+            self.n_observations += 1
+            self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
+        for m in result.merges:
+            self._merge(int(m.kept_id), int(m.removed_id), t, up)
+        self._emit(up, graph, values)
+        return up
+
+    def flush(self, graph: gtsam.NonlinearFactorGraph | None, values: gtsam.Values | None, frame: int | None = None) -> LayerUpdate:
+        """Emit every pending summary (end of a run)."""
+        up = LayerUpdate()
+        for tr in self.tracks.values():
+            if tr.buffer and tr.merged_into is None:
+                self._flush_track(tr, up, tr.last_frame if frame is None else frame)
+        self._emit(up, graph, values)
+        return up
+
+    def set_poses(self, poses: dict[int, np.ndarray]) -> None:
+        """Feed solver estimates back (key -> 4x4)."""
+        for k, T in poses.items():
+            if k in self.poses:
+                self.poses[k] = T
+
+    def forget(self, keys) -> None:
+        """The solver no longer holds ``keys`` (marginalised or dropped): the
+        next factor on one of them re-inserts its initial value."""
+        for k in keys:
+            self.inserted.discard(k)
+
+    def rollback(self, track_id: int, exists: Callable[[int], bool]) -> None:
+        """Undo a track's state back to its last key the solver holds (after
+        the solver rejected its factors); a track with no such key is removed."""
+        tr = self.tracks.get(track_id)
+        if tr is None:
+            return
+        tr.buffer.clear()
+        while tr.history and not exists(tr.history[-1][1]):
+            _, k, _ = tr.history.pop()
+            self.inserted.discard(k)
+        if not tr.history:
+            del self.tracks[track_id]
+            return
+        f, k, mv = tr.history[-1]
+        tr.key, tr.moving, tr.last_frame = k, mv, f
+        kind, _, sub = self.keys.decode(k)
+        if kind == "landmark":
+            tr.segment = sub
+
+    # ------------------------------------------------------------- queries
+    def alive_tracks(self) -> list[int]:
+        return [j for j, tr in self.tracks.items() if tr.merged_into is None]
+
+    def current_key(self, track_id: int) -> int:
+        return self.tracks[self.resolve(track_id)].key
+
+    def resolve(self, track_id: int) -> int:
+        """The track a (possibly merged) track id lives on as."""
+        seen = 0
+        while track_id in self.tracks and self.tracks[track_id].merged_into is not None and seen < 1000:
+            track_id = self.tracks[track_id].merged_into  # type: ignore[assignment]
+            seen += 1
+        return track_id
+
+    def extent(self, track_id: int) -> np.ndarray:
+        return self.tracks[self.resolve(track_id)].extent.copy()
+
+    def is_moving(self, track_id: int) -> bool:
+        return self.tracks[self.resolve(track_id)].moving
+
+    def object_keys(self) -> set[int]:
+        return set(self.poses)
+
+    # ------------------------------------------------------------ internals
+    def _invalid(self, obs: Observation, t: int) -> str | None:
+        try:
+            j = int(obs.track_id)
+        except (TypeError, ValueError):
+            return f"track id {obs.track_id!r} is not an integer"
+        if not 0 <= j <= MAX_TRACK_ID:
+            return f"track id {j} outside [0, {MAX_TRACK_ID}]"
+        if int(obs.frame_index) != t:
+            return f"observation frame {obs.frame_index} != frame {t}"
+        bad = is_valid_pose(np.asarray(obs.T_camera_object, dtype=np.float64), tol=1e-3)
+        if bad is not None:
+            return f"T_camera_object invalid ({bad})"
+        ext = np.asarray(obs.extent, dtype=np.float64)
+        if ext.shape != (3,) or not np.all(np.isfinite(ext)) or np.any(ext <= 0):
+            return f"extent {ext.tolist()} is not 3 positive finite numbers"
+        w = float(obs.weight)
+        if not np.isfinite(w) or w <= 0:
+            return f"weight {w} is not positive"
+        if not sigmas_valid(pose_sigmas(obs.sigma_t, obs.sigma_r, w)):
+            return f"sigmas (t={obs.sigma_t}, r={obs.sigma_r}, weight={w}) outside [1e-6, 1e4]"
+        tr = self.tracks.get(j)
+        if tr is not None and tr.merged_into is not None:
+            return f"track {j} was merged into {tr.merged_into}"
+        return None
+
+    def _drop(self, up: LayerUpdate, t: int, j: int, reason: str) -> None:
+        log.warning("frame %d, track %s: observation dropped: %s", t, j, reason)
+        up.dropped.append((t, j, reason))
+        self.dropped.append((t, j, reason))
+
+    def _new_key(self, key: int, T: np.ndarray, up: LayerUpdate) -> None:
+        self.poses[key] = T
+
+    def _obs_record(self, key: int, obs: Observation, t: int, T_wc: np.ndarray, T_wo: np.ndarray,
+                    sigma_t: float | None = None, sigma_r: float | None = None, weight: float | None = None,
+                    n: int = 1) -> FactorRecord:
+        st = obs.sigma_t if sigma_t is None else sigma_t
+        sr = obs.sigma_r if sigma_r is None else sigma_r
+        w = obs.weight if weight is None else weight
+        s = pose_sigmas(st, sr, w)
+        if self.camera_key is None:
+            return FactorRecord("object_prior", (key,), T_wo, s, True, t, obs.track_id, weight=n)
+        Z = np.asarray(obs.T_camera_object, dtype=np.float64)
+        return FactorRecord("object_obs", (self.camera_key(t), key), Z, s, True, t, obs.track_id, weight=n)
+
+    def _observe(self, obs: Observation, t: int, t_ns: int, T_wc: np.ndarray, up: LayerUpdate) -> None:
+        j = int(obs.track_id)
+        Z = np.asarray(obs.T_camera_object, dtype=np.float64)
+        T_wo = T_wc @ Z
+        up.observed_tracks.add(j)
+        tr = self.tracks.get(j)
+        ew = float(obs.weight) * max(int(obs.num_points), 1)
+        if tr is None:
+            key = self.keys.moving(j, t) if obs.moving else self.keys.landmark(j, 0)
+            tr = _Track(j, bool(obs.moving), key, first_frame=t, last_frame=t, last_ns=t_ns)
+            self.tracks[j] = tr
+            tr.history.append((t, key, tr.moving))
+            self._new_key(key, T_wo, up)
+            up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
+            if not tr.moving:
+                tr.n_graph = tr.n_seen = 1
+        elif not obs.moving and not tr.moving:
+            tr.n_seen += 1
+            if self.summarise:
+                tr.buffer.append((t, T_wo, float(obs.sigma_t), float(obs.sigma_r), float(obs.weight), obs))
+                if len(tr.buffer) >= min(self.every, max(1, tr.n_graph)):
+                    self._flush_track(tr, up, t)
+            elif tr.n_seen <= 3 or tr.n_seen % self.every == 0:
+                up.records.append(self._obs_record(tr.key, obs, t, T_wc, T_wo))
+                tr.n_graph += 1
+        elif obs.moving:
+            dt = max(t_ns - tr.last_ns, 0) * 1e-9
+            if tr.moving and tr.last_frame == t:  # a second observation of this node
+                up.records.append(self._obs_record(tr.key, obs, t, T_wc, T_wo))
+            else:
+                if not tr.moving and tr.buffer:
+                    self._flush_track(tr, up, t)
+                prev = tr.key
+                key = self.keys.moving(j, t)
+                self._new_key(key, T_wo, up)
+                kind = "motion" if tr.moving else "link"
+                rw = random_walk_sigmas(self.cfg.motion_sigma_t, self.cfg.motion_sigma_r, dt)
+                rec = FactorRecord(kind, (prev, key), np.eye(4), rw, False, t, j)
+                up.records.append(rec)
+                self.structure.append(rec)
+                up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
+                tr.key, tr.moving = key, True
+                tr.history.append((t, key, True))
+        else:  # it stopped: a new static landmark, linked to the last moving node
+            dt = max(t_ns - tr.last_ns, 0) * 1e-9
+            prev = tr.key
+            tr.segment += 1
+            key = self.keys.landmark(j, tr.segment)
+            self._new_key(key, T_wo, up)
+            rw = random_walk_sigmas(self.cfg.motion_sigma_t, self.cfg.motion_sigma_r, dt)
+            rec = FactorRecord("link", (prev, key), np.eye(4), rw, False, t, j)
+            up.records.append(rec)
+            self.structure.append(rec)
+            up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
+            tr.key, tr.moving = key, False
+            tr.n_graph = tr.n_seen = 1
+            tr.history.append((t, key, False))
+        tr.last_frame, tr.last_ns = t, t_ns
+        if self.keep_raw:
+            self.raw.append((t, j, tr.key, Z, T_wc, float(obs.sigma_t), float(obs.sigma_r), float(obs.weight)))
+        tr.extent_sum += ew * np.asarray(obs.extent, dtype=np.float64)
+        tr.extent_w += ew
+
+    def _flush_track(self, tr: _Track, up: LayerUpdate, t: int) -> None:
+        buf, tr.buffer = tr.buffer, []
+        if not buf:
+            return
+        if len(buf) == 1:
+            f, T_wo, st, sr, w, obs = buf[0]
+            up.records.append(self._obs_record(tr.key, obs, f, None, T_wo))
+            tr.n_graph += 1
+            return
+        T = np.stack([b[1] for b in buf])
+        k = self.cfg.robust_k if self.kernel is not None else None
+        T_mean, st, sr, n_eff = summarise_poses(
+            T, np.array([b[2] for b in buf]), np.array([b[3] for b in buf]), np.array([b[4] for b in buf]), k
+        )
+        rec = FactorRecord("object_prior", (tr.key,), T_mean, pose_sigmas(st, sr), True, buf[-1][0],
+                           tr.track_id, weight=len(buf))
+        up.records.append(rec)
+        tr.n_graph += len(buf)
+
+    def _merge(self, kept: int, removed: int, t: int, up: LayerUpdate) -> None:
+        kept, removed = self.resolve(kept), self.resolve(removed)
+        if kept == removed:
+            return
+        if kept not in self.tracks or removed not in self.tracks:
+            missing = kept if kept not in self.tracks else removed
+            log.warning("frame %d: merge %d <- %d ignored: track %d has no observation", t, kept, removed, missing)
+            self.dropped.append((t, missing, "merge of an unknown track"))
+            return
+        tk, tr = self.tracks[kept], self.tracks[removed]
+        for x in (tk, tr):
+            if x.buffer:
+                self._flush_track(x, up, t)
+        Tk, Tr = self.poses[tk.key], self.poses[tr.key]
+        D = np.eye(4)
+        D[:3, :3] = closest_axis_permutation(Tk[:3, :3], Tr[:3, :3])
+        s = np.full(6, float(self.cfg.fusion_sigma))
+        rec = FactorRecord("fusion", (tk.key, tr.key), D, s, False, t, kept)
+        up.records.append(rec)
+        self.structure.append(rec)
+        self.merges.append(MergeRecord(t, kept, removed, tk.key, tr.key, D))
+        # extents: the removed track's, relabelled into the kept frame
+        tk.extent_sum += np.abs(D[:3, :3]) @ tr.extent_sum
+        tk.extent_w += tr.extent_w
+        tk.n_graph += tr.n_graph
+        tk.first_frame = min(tk.first_frame, tr.first_frame)
+        tr.merged_into = kept
+        up.merged.append((kept, removed))
+        up.touched_keys.update((tk.key, tr.key))
+
+    def _emit(self, up: LayerUpdate, graph: gtsam.NonlinearFactorGraph | None, values: gtsam.Values | None) -> None:
+        """Factors into ``graph``, new initial values into ``values`` (both
+        ``None``: only ``up.records`` / ``up.new_keys``, for a caller that
+        builds the factors itself)."""
+        for rec in up.records:
+            for k in rec.keys:
+                if k in self.poses and k not in self.inserted:
+                    if values is not None:
+                        values.insert(k, gtsam.Pose3(self.poses[k]))
+                    self.inserted.add(k)
+                    up.new_keys.append(k)
+                if k in self.poses:
+                    up.touched_keys.add(k)
+            if graph is not None:
+                graph.add(to_factor(rec, self.kernel))
+
+
+def raw_records(layer: ObjectLayer, camera_key: Callable[[int], int] | None, cameras: np.ndarray | None = None,
+                ) -> list[FactorRecord]:
+    """Per-observation records of a ``keep_raw`` layer (the offline batch):
+    priors ``T_world_camera ∘ Z`` (``cameras`` overrides the input poses,
+    e.g. with refined ones) or ``Between(camera_key(t), key, Z)``."""
+    out = []
+    for t, j, key, Z, T_wc, st, sr, w in layer.raw:
+        s = pose_sigmas(st, sr, w)
+        if camera_key is None:
+            Twc = T_wc if cameras is None else cameras[t]
+            out.append(FactorRecord("object_prior", (key,), Twc @ Z, s, True, t, j))
+        else:
+            out.append(FactorRecord("object_obs", (camera_key(t), key), Z, s, True, t, j))
+    return out
+
+
+__all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "raw_records"]

@@ -1,0 +1,63 @@
+"""Plain-data descriptions of egograph's factors.
+
+Every factor egograph adds is first written as a :class:`FactorRecord` (kind,
+keys, measurement, sigmas, robust or not, frame and track) and then turned
+into a built-in GTSAM factor by :func:`to_factor`. The records let the back
+end rebuild a solver after a fault, re-point factors onto another key when
+two landmarks fuse (offline), and count the graph's factors by type.
+All factors are GTSAM built-ins (``PriorFactorPose3``,
+``BetweenFactorPose3``); there is no Python ``CustomFactor`` on any path.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from factors.noise import diagonal
+
+# kind -> (number of keys, meaning)
+KINDS = {
+    "object_prior": (1, "observation X̂_t ∘ Z on an object key (trusted cameras)"),
+    "object_obs": (2, "observation Between(X(t), object, Z) (camera variables)"),
+    "motion": (2, "random walk Between(O(j,t-1), O(j,t)), sigma * sqrt(dt)"),
+    "link": (2, "random walk Between(L(j,s) <-> O(j,t)) at a start/stop of motion"),
+    "fusion": (2, "tight Between(kept, removed, symmetry) at a Merge"),
+    "camera_prior": (1, "prior on X(t) from the input trajectory"),
+    "odometry": (2, "Between(X(t-1), X(t)) from consecutive input poses"),
+    "reintroduce": (1, "prior on a key coming back into the fixed-lag window"),
+}
+
+
+@dataclass
+class FactorRecord:
+    kind: str
+    keys: tuple[int, ...]
+    measurement: np.ndarray  # 4x4: T_world_key (priors) or T_key0_key1 (betweens)
+    sigmas: np.ndarray  # (6,) rot, trans; or (6, 6) covariance when ``covariance`` is True
+    robust: bool
+    frame: int
+    track: int | None = None
+    covariance: bool = False
+    weight: int = 1  # how many observations the factor summarises
+
+    def replaced(self, keys: tuple[int, ...], measurement: np.ndarray) -> "FactorRecord":
+        return FactorRecord(self.kind, keys, measurement, self.sigmas, self.robust, self.frame, self.track,
+                            self.covariance, self.weight)
+
+
+def noise_of(rec: FactorRecord, kernel=None):
+    if rec.covariance:
+        return gtsam.noiseModel.Gaussian.Covariance(np.asarray(rec.sigmas, dtype=np.float64))
+    return diagonal(rec.sigmas, kernel if rec.robust else None)
+
+
+def to_factor(rec: FactorRecord, kernel=None):
+    """The GTSAM factor of ``rec`` (``kernel``: the m-estimator for robust records)."""
+    noise = noise_of(rec, kernel)
+    pose = gtsam.Pose3(np.asarray(rec.measurement, dtype=np.float64))
+    if len(rec.keys) == 1:
+        return gtsam.PriorFactorPose3(rec.keys[0], pose, noise)
+    return gtsam.BetweenFactorPose3(rec.keys[0], rec.keys[1], pose, noise)
