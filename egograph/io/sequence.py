@@ -290,14 +290,6 @@ def box_from_json(d: dict) -> tuple[int, OrientedBox]:
     return int(d["id"]), OrientedBox.from_pose(T, np.array(d["extent"], float))
 
 
-def _boxes_equal(a: OrientedBox, b: OrientedBox) -> bool:
-    return (
-        np.array_equal(a.center, b.center)
-        and np.array_equal(a.rotation, b.rotation)
-        and np.array_equal(a.extent, b.extent)
-    )
-
-
 # --------------------------------------------------------------------------- ground truth
 
 
@@ -557,7 +549,7 @@ class SequenceWriter:
         self._poses.write("# timestamp tx ty tz qx qy qz qw  (T_world_camera, seconds, metres)\n")
         self._gt_poses = None
         self._boxes = None
-        self._prev_boxes: dict[int, OrientedBox] = {}
+        self._prev_boxes: dict[int, dict] = {}  # id -> the box's JSON as last written
         self.num_frames = 0
 
     def _dir(self, name: str) -> Path:
@@ -605,11 +597,9 @@ class SequenceWriter:
         if gt is not None:
             if self._boxes is None:
                 self._boxes = open(self._dir("gt") / "boxes.jsonl", "w")
-            changed = [
-                box_to_json(i, b)
-                for i, b in sorted(gt.boxes.items())
-                if i not in self._prev_boxes or not _boxes_equal(self._prev_boxes[i], b)
-            ]
+            # compare what is written (rounded JSON) with what was written, like for like
+            encoded = {i: box_to_json(i, b) for i, b in sorted(gt.boxes.items())}
+            changed = [d for i, d in encoded.items() if self._prev_boxes.get(i) != d]
             removed = sorted(i for i in self._prev_boxes if i not in gt.boxes)
             line = {
                 "frame": frame.index,
@@ -620,8 +610,7 @@ class SequenceWriter:
             if removed:
                 line["removed"] = removed
             self._boxes.write(json.dumps(line, separators=(",", ":")) + "\n")
-            # keep what a reader would reconstruct (rounded), so deltas compare like for like
-            self._prev_boxes = {i: box_from_json(box_to_json(i, b))[1] for i, b in gt.boxes.items()}
+            self._prev_boxes = encoded
         self.num_frames += 1
 
     def write_instances(self, instances: list[Instance]) -> None:
