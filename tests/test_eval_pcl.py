@@ -10,7 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from egograph.eval.data import NO_ID, GTArrays, RunTracks, gt_columns
+from egograph.eval.data import NO_ID, gt_columns
+from egograph.eval.testing import gt_tables as make_gt
+from egograph.eval.testing import run_tracks as make_run
 from egograph.eval.pcl import (
     PAPER_RADII,
     assigned_tracks,
@@ -112,41 +114,6 @@ def test_gt_columns_through_mask_map_and_directly():
 
 
 # --------------------------------------------------------------------------- over a run
-
-
-def make_run(frames: list[list[tuple[int, list[float], int, bool]]], frame_index=None) -> RunTracks:
-    """frames[p] = [(track id, centre, gt column, visible), ...]; returns the
-    run and the per-row GT columns."""
-    rows = [o for f in frames for o in f]
-    counts = [len(f) for f in frames]
-    F = len(frames)
-    fr = np.arange(F) if frame_index is None else np.asarray(frame_index)
-    run = RunTracks(
-        frames=fr.astype(np.int64),
-        timestamps_ns=fr.astype(np.int64) * 33_000_000,
-        T_world_camera=np.tile(np.eye(4), (F, 1, 1)),
-        row_start=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
-        ids=np.array([o[0] for o in rows], dtype=np.int64),
-        centers=np.array([o[1] for o in rows], dtype=np.float64).reshape(-1, 3),
-        quat_wxyz=np.tile([1.0, 0, 0, 0], (len(rows), 1)),
-        extents=np.full((len(rows), 3), 0.2),
-        moving=np.zeros(len(rows), bool),
-        visible=np.array([o[3] for o in rows], dtype=bool),
-        mask_ids=np.array([o[2] for o in rows], dtype=np.int64),
-        confidence=np.ones(len(rows)),
-    )
-    return run
-
-
-def make_gt(centers: np.ndarray, visible: np.ndarray) -> GTArrays:
-    N, G = visible.shape
-    return GTArrays(
-        ids=np.arange(1, G + 1),
-        centers=np.asarray(centers, float),
-        quat_wxyz=np.tile([1.0, 0, 0, 0], (N, G, 1)),
-        extents=np.full((N, G, 3), 0.2),
-        visible_px=np.asarray(visible, np.int64) * 100,
-    )
 
 
 def test_visibility_up_to_t():

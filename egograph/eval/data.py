@@ -71,7 +71,7 @@ class RunTracks:
 
 def _vec(obj: dict, key: str, n: int, path: Path, frame: int) -> list[float]:
     v = obj.get(key)
-    if not isinstance(v, list) or len(v) != n:
+    if not isinstance(v, list) or len(v) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
         raise InputError(f"object {obj.get('id')!r}: '{key}' must be a list of {n} numbers, got {v!r}", path, frame)
     return v
 
@@ -100,7 +100,7 @@ def load_run_tracks(run: str | Path) -> RunTracks:
         if frames and frame <= frames[-1]:
             raise InputError(f"frame {frame} is not after the previous line's frame {frames[-1]}", path, frame)
         T = d.get("T_world_camera")
-        if not isinstance(T, list) or len(T) != 16:
+        if not isinstance(T, list) or len(T) != 16 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in T):
             raise InputError("'T_world_camera' must be 16 numbers (row-major 4x4)", path, frame)
         objs = d["objects"]
         if not isinstance(objs, list):
@@ -119,7 +119,7 @@ def load_run_tracks(run: str | Path) -> RunTracks:
                     _vec(o, "center", 3, path, frame)
                     + _vec(o, "quat_wxyz", 4, path, frame)
                     + _vec(o, "extent", 3, path, frame)
-                    + [1.0 if conf is None else conf]
+                    + [1.0 if conf is None else float(conf)]
                 )
                 flags.append((bool(o.get("moving", False)), bool(o.get("visible", False))))
                 masks.append(NO_ID if mid is None else int(mid))

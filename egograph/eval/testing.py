@@ -9,6 +9,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from egograph.eval.data import GTArrays, RunTracks
 from egograph.io.sequence import SequenceWriter
 from egograph.types import CameraIntrinsics, Frame, GroundTruthFrame, Instance, OrientedBox
 
@@ -138,3 +139,46 @@ def write_gt_sequence(
     if mask_id_map is not None:
         (Path(root) / "gt" / "mask_id_map.json").write_text(json.dumps({str(k): int(v) for k, v in mask_id_map.items()}))
     return Path(root)
+
+
+def run_tracks(
+    frames: Sequence[Sequence[tuple]],
+    frame_index: Sequence[int] | None = None,
+    moving: Sequence[bool] | None = None,
+) -> RunTracks:
+    """A :class:`RunTracks` in memory: ``frames[p]`` lists
+    ``(track id, centre, mask id, visible)`` per object (mask id ``-1``: none).
+    ``moving`` gives the flag of every row (all False by default)."""
+    rows = [o for f in frames for o in f]
+    counts = [len(f) for f in frames]
+    F, M = len(frames), len(rows)
+    fr = np.arange(F) if frame_index is None else np.asarray(frame_index)
+    return RunTracks(
+        frames=fr.astype(np.int64),
+        timestamps_ns=fr.astype(np.int64) * 33_333_333,
+        T_world_camera=np.tile(np.eye(4), (F, 1, 1)),
+        row_start=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        ids=np.array([o[0] for o in rows], dtype=np.int64),
+        centers=np.array([o[1] for o in rows], dtype=np.float64).reshape(-1, 3),
+        quat_wxyz=np.tile([1.0, 0.0, 0.0, 0.0], (M, 1)),
+        extents=np.full((M, 3), 0.2),
+        moving=np.zeros(M, bool) if moving is None else np.asarray(moving, dtype=bool),
+        visible=np.array([o[3] for o in rows], dtype=bool),
+        mask_ids=np.array([o[2] for o in rows], dtype=np.int64),
+        confidence=np.ones(M),
+    )
+
+
+def gt_tables(centers: np.ndarray, visible: np.ndarray, ids: Sequence[int] | None = None) -> GTArrays:
+    """A :class:`GTArrays` in memory: ``centers`` (N, G, 3), ``visible``
+    (N, G) truthy = visible (100 px), 0.2 m axis-aligned boxes; ids 0..G-1
+    by default, so that a mask id equals its GT column."""
+    vis = np.asarray(visible)
+    N, G = vis.shape
+    return GTArrays(
+        ids=np.arange(G, dtype=np.int64) if ids is None else np.asarray(ids, dtype=np.int64),
+        centers=np.asarray(centers, dtype=np.float64),
+        quat_wxyz=np.tile([1.0, 0.0, 0.0, 0.0], (N, G, 1)),
+        extents=np.full((N, G, 3), 0.2),
+        visible_px=(vis != 0).astype(np.int64) * 100,
+    )
