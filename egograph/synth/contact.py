@@ -1,0 +1,43 @@
+"""Contact sheets of a sequence: one row per frame, RGB | depth | masks | hand."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from egograph.io.sequence import Sequence
+
+
+def _colorize_ids(mask: np.ndarray) -> np.ndarray:
+    ids = mask.astype(np.uint32)
+    h = (ids * np.uint32(2654435761)) & np.uint32(0xFFFFFF)
+    rgb = np.stack([(h >> 16) & 255, (h >> 8) & 255, h & 255], -1).astype(np.uint8)
+    rgb[mask == 0] = 0
+    return rgb
+
+
+def contact_sheet(seq: str | Path, out: str | Path, frames: list[int] | None = None, tile: int = 160) -> Path:
+    """Write a PNG of a few frames of ``seq`` (evenly spaced by default)."""
+    s = Sequence(seq)
+    if frames is None:
+        frames = list(np.linspace(0, len(s) - 1, 4).round().astype(int))
+    rows = []
+    for i in frames:
+        fr = s.frame(int(i))
+        d = fr.depth if fr.depth is not None else np.zeros(fr.rgb.shape[:2], np.float32)
+        dv = np.clip(d / max(float(np.percentile(d[d > 0], 99)) if (d > 0).any() else 1.0, 1e-3), 0, 1)
+        dc = cv2.applyColorMap((255 * (1 - dv)).astype(np.uint8), cv2.COLORMAP_TURBO)[..., ::-1].copy()
+        dc[d <= 0] = 0
+        m = _colorize_ids(fr.mask if fr.mask is not None else np.zeros_like(d, np.int32))
+        hm = fr.hand_mask if fr.hand_mask is not None else np.zeros(d.shape, np.uint8)
+        hc = fr.rgb // 3
+        hc[hm > 0] = (255, 200, 60)
+        row = [cv2.resize(x, (tile, tile), interpolation=cv2.INTER_NEAREST) for x in (fr.rgb, dc, m, hc)]
+        rows.append(np.concatenate(row, 1))
+    sheet = np.concatenate(rows, 0)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    return out

@@ -1,0 +1,234 @@
+"""Generate a synthetic egocentric sequence with full ground truth.
+
+Streaming: one frame is rendered, degraded and written at a time; memory
+does not grow with the sequence length (only the delta-encoding state and
+the mask-id map are kept).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from egograph.io.sequence import SequenceWriter
+from egograph.synth.degrade import IdAllocator, PoseDegrader, degrade_depth, degrade_masks
+from egograph.synth.models import hand_mesh
+from egograph.synth.presets import SynthOptions, resolve_options
+from egograph.synth.render import HAND_ID, Renderer
+from egograph.synth.scene import Layout, LayoutSpec, build_layout
+from egograph.synth.script import Script, WalkSpec, plan_walk
+from egograph.types import CameraIntrinsics, Frame, GroundTruthFrame, Instance, Interaction, OrientedBox
+
+SPLIT_ID_START = 30000  # split fragments in masks/
+PRED_ID_START = 40000  # every id in masks_pred/
+
+
+@dataclass
+class SynthInfo:
+    num_frames: int
+    num_objects: int
+    num_interactions: int
+    path: Path
+    timings_ms: dict[str, float] = field(default_factory=dict)  # mean per frame
+
+
+def layout_spec(opts: SynthOptions) -> LayoutSpec:
+    n, u = opts.objects, opts.unique_models
+    if opts.scene == "tiny":
+        return LayoutSpec([3.6], [3.2], [["counter", "table"]], n, u)
+    if opts.scene == "tabletop":
+        return LayoutSpec([5.0], [4.5], [["counter", "table", "shelf", "sideboard", "chair"]], n, u)
+    if opts.scene == "apartment":
+        return LayoutSpec(
+            [5.2, 4.4], [4.8, 4.0],
+            [["sofa", "coffee_table", "shelf", "sideboard", "table", "chair"],
+             ["counter", "counter", "table", "shelf", "chair"],
+             ["shelf", "sideboard", "table", "chair", "shelf"],
+             ["table", "shelf", "shelf", "sideboard", "chair"]],
+            n, u, room_names=["living", "kitchen", "bedroom", "office"])
+    if opts.scene == "kitchen":
+        return LayoutSpec([4.6, 4.2], [4.6],
+                          [["counter", "counter", "counter", "table", "shelf"], ["table", "sideboard", "shelf", "chair", "counter"]],
+                          n, u, room_names=["kitchen", "dining"])
+    raise ValueError(opts.scene)
+
+
+def make_intrinsics(opts: SynthOptions) -> CameraIntrinsics:
+    fx = (opts.width / 2.0) / np.tan(np.radians(opts.hfov_deg) / 2.0)
+    return CameraIntrinsics(fx=float(fx), fy=float(fx), cx=(opts.width - 1) / 2.0, cy=(opts.height - 1) / 2.0,
+                            width=opts.width, height=opts.height)
+
+
+def _box(model_box, T) -> OrientedBox:
+    c, e = model_box
+    return OrientedBox(center=T[:3, :3] @ c + T[:3, 3], rotation=T[:3, :3].copy(), extent=np.asarray(e, float).copy())
+
+
+class _PredIds:
+    """Unstable ids of masks_pred/: an object keeps its id for a random number
+    of frames (geometric, mean ``1/p_renew``), then gets a fresh one."""
+
+    def __init__(self, ids: IdAllocator, rng: np.random.Generator, p_renew: float = 0.3):
+        self.ids, self.rng, self.p = ids, rng, p_renew
+        self.current: dict[int, int] = {}
+
+    def __call__(self, gt_id: int) -> int:
+        if gt_id not in self.current or self.rng.random() < self.p:
+            self.current[gt_id] = self.ids.new(gt_id)
+        return self.current[gt_id]
+
+
+def sample_points(depth: np.ndarray, exclude: np.ndarray, rays_cam: np.ndarray, T_world_camera: np.ndarray,
+                  n: int, rng: np.random.Generator) -> np.ndarray:
+    """``n`` world points back-projected from random valid depth pixels."""
+    idx = np.flatnonzero((depth > 0).ravel() & ~exclude.ravel())
+    if len(idx) == 0 or n <= 0:
+        return np.zeros((0, 3), np.float32)
+    pick = np.sort(rng.choice(idx, size=min(n, len(idx)), replace=False))
+    pc = rays_cam.reshape(-1, 3)[pick] * depth.ravel()[pick, None]
+    return (pc @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]).astype(np.float32)
+
+
+def build(opts: SynthOptions, seed: int, preset: str = "") -> tuple[Layout, Script]:
+    """The scene and the script, without rendering (cheap; used by tests)."""
+    ss = np.random.SeedSequence([int(seed), zlib.crc32(opts.scene.encode())])
+    r_layout, r_script = (np.random.default_rng(s) for s in ss.spawn(2))
+    if opts.trajectory == "aria":
+        from egograph.synth.aria import build_aria
+
+        return build_aria(opts, r_layout, r_script)
+    layout = build_layout(layout_spec(opts), r_layout)
+    spec = WalkSpec(interactions=opts.interactions, pick_prob=opts.pick_prob, head_turn_prob=opts.head_turn_prob,
+                    tempo=opts.tempo)
+    return layout, plan_walk(layout, spec, opts.frames, opts.fps, r_script)
+
+
+def generate(preset: str, seed: int, out: Path, frames: int | None = None, size: tuple[int, int] | None = None,
+             progress: bool = True, **options) -> SynthInfo:
+    """Write the synthetic sequence ``preset`` (see ``PRESETS``) to ``out``.
+
+    Same preset, seed and options give byte-identical files.
+    """
+    opts = resolve_options(preset, frames, size, options)
+    out = Path(out)
+    layout, script = build(opts, seed, preset)
+    N = len(script)
+    intr = make_intrinsics(opts)
+    renderer = Renderer(intr)
+    hand = hand_mesh()
+    streams = np.random.SeedSequence([int(seed), zlib.crc32(preset.encode()), 7]).spawn(5)
+    r_depth, r_mask, r_pred, r_pose, r_pts = (np.random.default_rng(s) for s in streams)
+    poses_degraded = opts.pose_drift or opts.pose_jitter
+    pose_deg = PoseDegrader(r_pose, drift_rate=opts.pose_drift_rate if opts.pose_drift else 0.0,
+                            jitter_t=opts.pose_jitter_t_m if opts.pose_jitter else 0.0,
+                            jitter_r=opts.pose_jitter_r_rad if opts.pose_jitter else 0.0)
+    split_ids = IdAllocator(SPLIT_ID_START)
+    pred_ids = IdAllocator(PRED_ID_START)
+    pred_relabel = _PredIds(pred_ids, r_pred)
+
+    dynamic_ids = {h.instance_id for h in script.held}
+    instances = [
+        Instance(id=o.id, name=o.name, category=o.model.category,
+                 motion_type="dynamic" if o.id in dynamic_ids else "static")
+        for o in layout.objects
+    ]
+    interactions = [Interaction(h.instance_id, h.grasp, h.release, "right") for h in script.held]
+    model_boxes = {o.id: o.model.box_local for o in layout.objects}
+    pose_now = {o.id: o.T_world for o in layout.objects}
+    boxes = {i: _box(model_boxes[i], T) for i, T in pose_now.items()}
+    world_meshes = {o.id: o.model.mesh.transformed(o.T_world) for o in layout.objects}
+
+    meta = {"synth": {"preset": preset, "seed": int(seed), "options": asdict(opts),
+                      "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout)}}
+    writer = SequenceWriter(out, intr, name=out.name, fps=opts.fps, source=f"egograph-synth:{preset}",
+                            depth_format=opts.depth_format, extra_meta=meta)
+    writer.write_instances(instances)
+    writer.write_interactions(interactions)
+
+    static_key = None
+    t_render = t_write = t_other = 0.0
+    it = range(N)
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            it = tqdm(it, desc=f"synth {preset}", unit="frame")
+        except ImportError:  # pragma: no cover
+            pass
+    step_ns = int(round(1e9 / opts.fps))
+    for f in it:
+        t0 = time.perf_counter()
+        active = [h for h in script.held if h.grasp <= f <= h.release]
+        key = tuple(sorted(h.instance_id for h in active))
+        # put-downs that happened before this frame
+        for h in script.held:
+            if h.release < f and pose_now[h.instance_id] is not h.T_dest:
+                pose_now[h.instance_id] = h.T_dest
+                world_meshes[h.instance_id] = layout.object(h.instance_id).model.mesh.transformed(h.T_dest)
+                boxes[h.instance_id] = _box(model_boxes[h.instance_id], h.T_dest)
+                static_key = None
+        if key != static_key:
+            items = [(0, layout.background)] + [(i, m) for i, m in sorted(world_meshes.items()) if i not in key]
+            renderer.set_static(items)
+            static_key = key
+        dyn = []
+        for h in active:
+            T = script.object_pose(h, f)
+            boxes[h.instance_id] = _box(model_boxes[h.instance_id], T)
+            dyn.append((h.instance_id, layout.object(h.instance_id).model.mesh.transformed(T)))
+        Th = script.hand_pose(f)
+        if Th is not None:
+            dyn.append((HAND_ID, hand.transformed(Th)))
+        T_clean = script.T_world_camera[f]
+        r = renderer.render(T_clean, dyn)
+        t1 = time.perf_counter()
+
+        hand_px = r.hand > 0
+        depth = degrade_depth(r.depth, r_depth, k=opts.depth_noise_k, quant_m=opts.depth_quant_m,
+                              edge_hole_prob=opts.depth_edge_hole_prob) if opts.depth_noise else r.depth
+        mask = r.instance
+        if opts.mask_noise:
+            mask = degrade_masks(r.instance, r_mask, split_ids, p_drop=opts.mask_drop_prob, p_morph=opts.mask_morph_prob,
+                                 p_split=opts.mask_split_prob, p_merge=opts.mask_merge_prob)
+        pred = None
+        if opts.pred_masks:
+            pred = degrade_masks(r.instance, r_pred, pred_ids, relabel=pred_relabel, p_drop=0.12, p_morph=0.5,
+                                 p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20)
+        T_read = pose_deg(T_clean) if poses_degraded else T_clean
+        pts = None
+        if opts.points_per_frame > 0:
+            pts = sample_points(r.depth, hand_px, renderer.rays_cam, T_read, opts.points_per_frame, r_pts)
+        counts = np.bincount(r.instance.ravel(), minlength=1)
+        visible = {int(i): int(c) for i, c in enumerate(counts) if i > 0 and c > 0}
+        t2 = time.perf_counter()
+        frame = Frame(index=f, timestamp_ns=f * step_ns, rgb=r.rgb, T_world_camera=T_read, intrinsics=intr,
+                      depth=depth, mask=mask, hand_mask=r.hand, points_world=pts)
+        gt = GroundTruthFrame(index=f, timestamp_ns=f * step_ns, boxes=dict(boxes), visible=visible)
+        writer.write_frame(frame, gt=gt, gt_pose=T_clean if poses_degraded else None, pred_mask=pred)
+        t3 = time.perf_counter()
+        t_render += t1 - t0
+        t_other += t2 - t1
+        t_write += t3 - t2
+    mapping = {**split_ids.mapping, **pred_ids.mapping}
+    gt_dir = out / "gt"
+    gt_dir.mkdir(parents=True, exist_ok=True)
+    (gt_dir / "mask_id_map.json").write_text(
+        json.dumps({str(k): v for k, v in sorted(mapping.items())}, separators=(",", ":")) + "\n")
+    writer.close()
+    ms = 1000.0 / max(N, 1)
+    return SynthInfo(N, len(layout.objects), len(interactions), out,
+                     {"render": t_render * ms, "degrade": t_other * ms, "write": t_write * ms})
+
+
+def _look_alikes(layout: Layout) -> list[list[int]]:
+    """Groups of instance ids that share one model (same shape and colour)."""
+    groups: dict[int, list[int]] = {}
+    for o in layout.objects:
+        if o.model_key >= 0:
+            groups.setdefault(o.model_key, []).append(o.id)
+    return [g for _, g in sorted(groups.items()) if len(g) > 1]

@@ -1,0 +1,86 @@
+"""Named presets of the synthetic generator and their options.
+
+Every option is a field of :class:`SynthOptions`; ``generate(..., **options)``
+overrides any of them by name. ``docs/synthetic.md`` lists them all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+from egograph.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    frames: int = 600
+    width: int = 320
+    height: int = 320
+    fps: float = 30.0
+    hfov_deg: float = 90.0
+    # scene
+    scene: str = "tabletop"  # layout recipe: tiny | tabletop | apartment | kitchen
+    objects: int = 36  # small objects on surfaces (furniture comes on top)
+    unique_models: int = 24  # fewer than objects = look-alikes
+    # camera script
+    trajectory: str = "walk"  # walk (planned) | aria (the real Aria head trajectory)
+    interactions: int = 3
+    pick_prob: float = 0.5
+    head_turn_prob: float = 0.3
+    tempo: float = 1.0
+    # outputs
+    points_per_frame: int = 300  # sparse world points in points/ (0 = none)
+    pred_masks: bool = True  # masks_pred/ (degraded GT masks, unstable ids)
+    depth_format: str = "png_mm"
+    # degradations of what the tracker reads (GT stays clean)
+    depth_noise: bool = False
+    depth_noise_k: float = 0.0015  # sigma = k z^2 (m)
+    depth_quant_m: float = 0.002
+    depth_edge_hole_prob: float = 0.6
+    mask_noise: bool = False
+    mask_drop_prob: float = 0.05
+    mask_morph_prob: float = 0.3
+    mask_split_prob: float = 0.05
+    mask_merge_prob: float = 0.05
+    pose_jitter: bool = False
+    pose_jitter_t_m: float = 0.003
+    pose_jitter_r_rad: float = 0.002
+    pose_drift: bool = False
+    pose_drift_rate: float = 0.01  # ~ fraction of the distance travelled
+
+
+_APARTMENT = dict(frames=2400, width=512, height=512, scene="apartment", objects=170, unique_models=70,
+                  interactions=8, pick_prob=0.7)
+
+PRESETS: dict[str, SynthOptions] = {
+    "tiny": SynthOptions(frames=60, width=160, height=160, scene="tiny", objects=14, unique_models=9,
+                         interactions=1, pick_prob=0.0, head_turn_prob=0.0, tempo=0.5, points_per_frame=200),
+    "tabletop": SynthOptions(),
+    "apartment": SynthOptions(**_APARTMENT),
+    "kitchen-busy": SynthOptions(frames=2400, width=512, height=512, scene="kitchen", objects=130,
+                                 unique_models=16, interactions=18, pick_prob=1.0, head_turn_prob=0.2),
+    "apartment-drift": SynthOptions(**_APARTMENT, pose_drift=True, pose_jitter=True),
+    "apartment-noisy": SynthOptions(**_APARTMENT, depth_noise=True, mask_noise=True),
+    "aria-walk": SynthOptions(frames=340, width=512, height=512, scene="aria", objects=60, unique_models=30,
+                              trajectory="aria", interactions=2),
+}
+
+
+def resolve_options(preset: str, frames: int | None, size: tuple[int, int] | None, options: dict) -> SynthOptions:
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown synthetic preset {preset!r}; valid presets: {', '.join(PRESETS)}")
+    opts = PRESETS[preset]
+    names = {f.name for f in fields(SynthOptions)}
+    bad = sorted(set(options) - names)
+    if bad:
+        raise ConfigError(f"unknown synth option(s) {', '.join(bad)}; valid options: {', '.join(sorted(names))}")
+    if frames is not None:
+        options = {**options, "frames": int(frames)}
+    if size is not None:
+        options = {**options, "width": int(size[0]), "height": int(size[1])}
+    opts = replace(opts, **options)
+    if opts.frames < 2:
+        raise ConfigError(f"synth: frames must be >= 2, got {opts.frames}")
+    if opts.width < 16 or opts.height < 16:
+        raise ConfigError(f"synth: image size must be at least 16x16, got {opts.width}x{opts.height}")
+    return opts
