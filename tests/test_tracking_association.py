@@ -1,0 +1,125 @@
+"""Chamfer distance, Eq. 4 matching cost, candidate gating and the gated Hungarian assignment."""
+
+import numpy as np
+import pytest
+
+from egograph.config import AssociationConfig
+from egograph.tracking.association import (
+    ObjectSet,
+    associate,
+    candidate_pairs,
+    cosine_similarity,
+    matching_cost,
+    solve_gated_assignment,
+)
+from egograph.tracking.chamfer import SampledCloud, chamfer_distance, subsample
+from egograph.types import OrientedBox
+
+
+def test_chamfer_on_known_sets():
+    P = np.array([[0.0, 0, 0]])
+    Q = np.array([[1.0, 0, 0], [2.0, 0, 0]])
+    # P -> Q: mean of {1} = 1; Q -> P: mean of {1, 2} = 1.5; symmetric mean = 1.25
+    assert chamfer_distance(P, Q) == pytest.approx(1.25)
+    assert chamfer_distance(Q, P) == pytest.approx(1.25)
+    assert chamfer_distance(Q, Q) == 0.0
+    # a square against the same square shifted by 0.1 along its normal: every nearest distance is 0.1
+    sq = np.array([[x, y, 0.0] for x in (0, 1) for y in (0, 1)])
+    assert chamfer_distance(sq, sq + [0, 0, 0.1]) == pytest.approx(0.1)
+    assert chamfer_distance(P, np.zeros((0, 3))) == float("inf")
+
+
+def test_subsample_is_strided_and_bounded():
+    P = np.arange(30, dtype=float).reshape(10, 3)
+    S = subsample(P, 4)  # rows (k * 10) // 4 = 0, 2, 5, 7
+    np.testing.assert_array_equal(S[:, 0], [0.0, 6.0, 15.0, 21.0])
+    np.testing.assert_array_equal(subsample(P, 20), P)  # N <= n: all rows
+    c = SampledCloud(np.random.default_rng(0).normal(size=(1000, 3)), 256)
+    assert len(c.points) == 256
+    assert c.chamfer(c) == 0.0
+
+
+def test_eq4_cost_by_hand():
+    # IoU 1/3, Chamfer 0.05 m, s = 0.6 -> 1 * (2/3) + 2 * 0.05 + 0.5 * 0.4
+    s = cosine_similarity(np.array([1.0, 0.0]), np.array([0.6, 0.8]))
+    assert s == pytest.approx(0.6)
+    c = matching_cost(1.0 / 3.0, 0.05, s, lambda_iou=1.0, lambda_chamfer=2.0, lambda_feat=0.5)
+    assert c == pytest.approx(2.0 / 3.0 + 0.1 + 0.2)
+    # vectorised
+    np.testing.assert_allclose(matching_cost([1.0, 0.0], [0.0, 0.5], [1.0, -1.0], 1.0, 2.0, 0.5), [0.0, 3.0])
+
+
+def test_candidate_pairs_gate_on_centre_distance_plus_radii():
+    tc = np.array([[0.0, 0, 0], [5.0, 0, 0], [10.0, 0, 0]])
+    tr = np.array([0.1, 0.1, 2.0])
+    dc = np.array([[1.0, 0, 0], [7.5, 0, 0]])
+    dr = np.array([0.1, 0.2])
+    # gate 1.0: det 0 - track 0: 1.0 < 1.0 + 0.2? yes; det 1 - track 1: 2.5 < 1.3? no;
+    # det 1 - track 2: 2.5 < 1 + 2 + 0.2 = 3.2 yes
+    pairs = candidate_pairs(tc, tr, dc, dr, gate_center_m=1.0)
+    assert pairs.tolist() == [[0, 0], [2, 1]]
+    assert len(candidate_pairs(tc, tr, dc, dr, gate_center_m=0.5)) == 1  # det 0 - track 0: 1.0 >= 0.7
+
+
+def test_hungarian_is_optimal_and_gated():
+    # greedy would take (0,0) at cost 1 and then be forced into (1,1) at 10; optimal is 2 + 1.5
+    pairs = np.array([[0, 0], [0, 1], [1, 0], [1, 1]])
+    costs = np.array([1.0, 2.0, 1.5, 10.0])
+    m, c = solve_gated_assignment(pairs, costs, 2, 2)
+    assert sorted(map(tuple, m.tolist())) == [(0, 1), (1, 0)]
+    assert c.sum() == pytest.approx(3.5)
+    # without the (1, 0) pair: both can still match, (0,1) + (1,1) is not possible (det 1 twice),
+    # so the max-cardinality solution is (0, 0) + (1, 1)
+    keep = [0, 1, 3]
+    m, c = solve_gated_assignment(pairs[keep], costs[keep], 2, 2)
+    assert sorted(map(tuple, m.tolist())) == [(0, 0), (1, 1)]
+    # only pairs of track 0: one match, the cheaper
+    m, c = solve_gated_assignment(pairs[:2], costs[:2], 2, 2)
+    assert m.tolist() == [[0, 0]] and c.tolist() == [1.0]
+    m, c = solve_gated_assignment(np.zeros((0, 2), int), np.zeros(0), 3, 3)
+    assert len(m) == 0
+
+
+def _point_object(center, extent=(0.2, 0.2, 0.2), emb=None):
+    b = OrientedBox(np.asarray(center, float), np.eye(3), np.asarray(extent, float))
+    return b, SampledCloud(np.asarray(center, float)[None], 16), emb
+
+
+def _set(objs):
+    return ObjectSet.build([o[0] for o in objs], [o[1] for o in objs], [o[2] for o in objs])
+
+
+def test_associate_costs_and_max_cost_gate():
+    cfg = AssociationConfig(lambda_iou=1.0, lambda_chamfer=2.0, lambda_feat=0.5, max_cost=1.6, gate_center_m=1.0)
+    e1, e2 = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    tracks = _set([_point_object([0, 0, 0], emb=e1), _point_object([3, 0, 0], emb=e2)])
+    dets = _set([
+        _point_object([0.1, 0, 0], emb=e1),  # IoU of 0.2-cubes shifted 0.1: 0.5/1.5 = 1/3; Chamfer 0.1; s = 1
+        _point_object([3.0, 0, 0], emb=-e2),  # same box (IoU 1), Chamfer 0, s = -1 -> cost 1.0
+        _point_object([8.0, 0, 0], emb=e1),  # out of every gate
+    ])
+    r = associate(tracks, dets, cfg)
+    got = {(int(a), int(b)): float(c) for (a, b), c in zip(r.matches, r.match_costs)}
+    assert got.keys() == {(0, 0), (1, 1)}
+    assert got[(0, 0)] == pytest.approx(2.0 / 3.0 + 0.2)
+    assert got[(1, 1)] == pytest.approx(1.0)
+    assert r.unmatched_detections.tolist() == [2] and r.unmatched_tracks.tolist() == []
+    # a lower max_cost drops the appearance-contradicting pair
+    r = associate(tracks, dets, AssociationConfig(max_cost=0.95))
+    assert r.matches.tolist() == [[0, 0]]
+    assert r.unmatched_tracks.tolist() == [1] and r.unmatched_detections.tolist() == [1, 2]
+
+
+def test_associate_skips_chamfer_when_the_lower_bound_exceeds_max_cost():
+    cfg = AssociationConfig(gate_center_m=1.0, max_cost=1.6)
+    tracks = _set([_point_object([0, 0, 0])])
+    # disjoint boxes 0.9 m apart: lower bound 1 + 2 * (0.9 - 0) > 1.6, so no Chamfer and no match
+    r = associate(tracks, _set([_point_object([0.9, 0, 0])]), cfg)
+    assert r.num_candidates == 1 and r.num_costed == 0 and len(r.matches) == 0
+
+
+def test_missing_embedding_drops_the_feature_term():
+    cfg = AssociationConfig()
+    tracks = _set([_point_object([0, 0, 0], emb=None)])
+    r = associate(tracks, _set([_point_object([0, 0, 0], emb=np.array([1.0, 0.0]))]), cfg)
+    assert r.match_costs.tolist() == [pytest.approx(0.0)]
