@@ -1,0 +1,221 @@
+"""ADT converter on the real ADT sample: geometry acceptance, rectification,
+round trip, ids, timing choices, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+from io_fixtures import ADT, adt_converted, adt_memory  # noqa: F401  (fixtures)
+
+from egograph.errors import InputError
+from egograph.io.adt import AdtSequence, Rectification, aabb_to_box, rectify
+from egograph.io.sequence import open_sequence
+from egograph.io.validate import validate_sequence
+
+GT_START_NS = 87551170910000  # first ADT ground-truth time (aria_trajectory.csv)
+
+
+def _distance_to_box(p: np.ndarray, box) -> float:
+    """0 inside the box, else the Euclidean distance to its surface."""
+    local = (p - box.center) @ box.rotation
+    return float(np.linalg.norm(np.maximum(0.0, np.abs(local) - box.extent / 2.0)))
+
+
+def _lifted_centroid_distances(root, camera_fix: np.ndarray | None = None) -> np.ndarray:
+    """Distance of each >= 2000 px object's lifted mask centroid to its GT box;
+    ``camera_fix`` right-multiplies every camera pose (to simulate a bug)."""
+    seq = open_sequence(root)
+    gt = seq.ground_truth()
+    K = seq.intrinsics
+    v, u = np.mgrid[0 : K.height, 0 : K.width]
+    dists = []
+    for f in seq:
+        g = gt.frame(f.index)
+        T = f.T_world_camera if camera_fix is None else f.T_world_camera @ camera_fix
+        for iid, px in g.visible.items():
+            if px < 2000 or iid not in g.boxes:
+                continue
+            sel = (f.mask == iid) & (f.depth > 0)
+            z = f.depth[sel].astype(np.float64)
+            P_cam = np.stack([(u[sel] - K.cx) / K.fx * z, (v[sel] - K.cy) / K.fy * z, z], axis=1)
+            P = P_cam @ T[:3, :3].T + T[:3, 3]
+            dists.append(_distance_to_box(P.mean(axis=0), g.boxes[iid]))
+    return np.array(dists)
+
+
+def test_backprojected_masks_land_in_their_gt_boxes(adt_converted):
+    """Acceptance: the centroid of every well-visible (>= 2000 px) object's
+    mask, lifted through rectified depth, intrinsics and pose, lies inside or
+    within 5 cm of that object's GT box for >= 95% of such objects."""
+    root, _ = adt_converted
+    dists = _lifted_centroid_distances(root)
+    frac = float(np.mean(dists <= 0.05))
+    print(f"ADT acceptance: {len(dists)} objects >= 2000 px over 3 frames, "
+          f"{frac:.1%} within 5 cm of their GT box, median distance {np.median(dists) * 100:.2f} cm, "
+          f"max {dists.max() * 100:.2f} cm")
+    assert len(dists) >= 30  # the sample shows ~22 such objects per frame
+    assert frac >= 0.95, (len(dists), frac, np.median(dists))
+    # The check has teeth: forgetting the 90 deg image rotation in the pose fails it.
+    undo_upright = np.eye(4)
+    undo_upright[:3, :3] = [[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    wrong = _lifted_centroid_distances(root, undo_upright)
+    assert np.mean(wrong <= 0.05) < 0.5
+
+
+def test_rectification_maps_pixels_through_both_camera_models(adt_memory):
+    """A label image holding each fisheye pixel's own index, rectified with
+    nearest neighbour, must put at every pinhole pixel (u, v) the fisheye
+    pixel that the same ray projects to: ray = K^-1 [u v 1] in the (rotated)
+    pinhole frame, rotated into the fisheye frame with both T_device_camera."""
+    seq, _ = adt_memory
+    src = seq.src_calib
+    W, H = (int(x) for x in src.get_image_size())
+    labels = np.arange(W * H, dtype=np.uint64).reshape(H, W)
+    out = rectify(labels, src, seq.rect, "label")
+    K = seq.intrinsics
+    T_dev_f = src.get_transform_device_camera().to_matrix()
+    T_dev_p = seq.T_device_camera
+    np.testing.assert_allclose(T_dev_p[:3, 3], T_dev_f[:3, 3], atol=1e-12)  # same optical centre
+    R_f_p = T_dev_f[:3, :3].T @ T_dev_p[:3, :3]
+    errs = []
+    for v in range(8, K.height, 50):
+        for u in range(8, K.width, 50):
+            ray = R_f_p @ np.array([(u - K.cx) / K.fx, (v - K.cy) / K.fy, 1.0])
+            uv = src.project(ray)
+            idx = int(out[v, u])
+            errs.append(np.hypot(idx % W - uv[0], idx // W - uv[1]))
+    assert max(errs) <= 1.0, max(errs)  # nearest neighbour: at most half a pixel diagonal + rounding
+
+
+def test_pinhole_intrinsics_and_upright_rotation_are_as_documented(adt_memory):
+    seq, _ = adt_memory
+    K = seq.intrinsics
+    assert (K.width, K.height, K.fx, K.fy, K.cx, K.cy) == (512, 512, 280.0, 280.0, 255.5, 255.5)
+    # Rotating the image 90 deg clockwise maps pixel (u, v) to (H-1-v, u): the new x
+    # axis is the sensor's -y, the new y axis the sensor's +x (hand-derived).
+    R_f_up = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    T_dev_f = seq.src_calib.get_transform_device_camera().to_matrix()
+    np.testing.assert_allclose(seq.T_device_camera[:3, :3], T_dev_f[:3, :3] @ R_f_up, atol=1e-9)
+
+
+def test_sensor_orientation_rectification_keeps_axes():
+    seq = AdtSequence(ADT, Rectification(width=256, height=256, focal=140.0, upright=False))
+    T_dev_f = seq.src_calib.get_transform_device_camera().to_matrix()
+    np.testing.assert_allclose(seq.T_device_camera, T_dev_f, atol=1e-12)
+    assert (seq.intrinsics.width, seq.intrinsics.fx, seq.intrinsics.cx) == (256, 140.0, 127.5)
+    frame, _ = seq.frame(1)
+    assert frame.rgb.shape == (256, 256, 3) and frame.depth.shape == (256, 256)
+
+
+def test_round_trip_folder_equals_memory(adt_converted, adt_memory):
+    root, _ = adt_converted
+    seq_mem, frames = adt_memory
+    seq = open_sequence(root)
+    gt = seq.ground_truth()
+    assert len(seq) == len(frames) == 3
+    assert seq.intrinsics == seq_mem.intrinsics
+    for (fm, gm), f in zip(frames, seq):
+        assert f.timestamp_ns == fm.timestamp_ns
+        np.testing.assert_array_equal(f.rgb, fm.rgb)
+        np.testing.assert_array_equal(f.depth, fm.depth)  # whole millimetres both ways
+        np.testing.assert_array_equal(f.mask, fm.mask)
+        # poses.txt / boxes.jsonl are text with nine decimals
+        np.testing.assert_allclose(f.T_world_camera, fm.T_world_camera, atol=2e-8)
+        g = gt.frame(f.index)
+        assert g.visible == gm.visible
+        assert set(g.boxes) == set(gm.boxes)
+        for iid, b in gm.boxes.items():
+            np.testing.assert_allclose(g.boxes[iid].center, b.center, atol=2e-9)
+            np.testing.assert_allclose(g.boxes[iid].extent, b.extent, atol=2e-9)
+            np.testing.assert_allclose(g.boxes[iid].rotation, b.rotation, atol=1e-8)
+    assert [i.source_id for i in gt.instances.values()] == [i.source_id for i in seq_mem.instances]
+
+
+def test_depth_is_whole_millimetres_and_rgb_uint8(adt_memory):
+    _, frames = adt_memory
+    f, _ = frames[1]
+    mm = f.depth.astype(np.float64) * 1000.0
+    assert np.abs(mm - np.round(mm)).max() < 1e-3  # float32 metres of whole millimetres
+    assert f.rgb.dtype == np.uint8 and f.rgb.shape == (512, 512, 3)
+    assert 0.2 < np.median(f.depth[f.depth > 0]) < 5.0  # an apartment, in metres
+
+
+def test_instance_ids_are_remapped_and_kept(adt_converted, adt_memory):
+    root, _ = adt_converted
+    seq, frames = adt_memory
+    inst = json.loads((root / "gt" / "instances.json").read_text())
+    assert [d["id"] for d in inst] == list(range(1, 351))  # 350 ADT instances
+    adt_ids = [int(d["source_id"]) for d in inst]
+    assert adt_ids == sorted(adt_ids)
+    # hand-made segmentation: background, the smallest and largest ADT id, an unknown id
+    seg = np.array([[0, adt_ids[0]], [adt_ids[-1], 12345]], dtype=np.uint64)
+    np.testing.assert_array_equal(seq.remap_ids(seg, index=99), [[0, 1], [350, 0]])
+    assert any("frame 99" in n and "not in instances.json" in n for n in seq.notes.values())
+    names = {d["name"]: d for d in inst}
+    assert names["WoodenFork"]["motion_type"] == "dynamic"
+    assert names["Hook_4"]["motion_type"] == "static"
+    for f, g in frames:
+        ids, counts = np.unique(f.mask[f.mask > 0], return_counts=True)
+        assert dict(zip(ids.tolist(), counts.tolist())) == g.visible
+    assert validate_sequence(root) == []
+
+
+def test_moving_objects_move_and_static_boxes_are_written_once(adt_converted):
+    root, _ = adt_converted
+    gt = open_sequence(root).ground_truth()
+    names = {i.id: i.name for i in gt.instances.values()}
+    moved = {
+        names[i]: float(np.linalg.norm(gt.frame(2).boxes[i].center - gt.frame(0).boxes[i].center))
+        for i in gt.frame(0).boxes
+    }
+    # the sample's two hand-moved objects (README): a wooden fork and a spoon, 4-6 cm in 67 ms
+    fast = {k for k, d in moved.items() if d > 0.01}
+    assert fast == {"WoodenFork", "WoodenSpoon"}, fast
+    lines = (root / "gt" / "boxes.jsonl").read_text().splitlines()
+    assert len(json.loads(lines[0])["boxes"]) == 349
+    assert len(json.loads(lines[1])["boxes"]) < 100  # only boxes that changed
+
+
+def test_aabb_to_box_hand_computed():
+    T = np.array([[0.0, -1.0, 0.0, 1.0], [1.0, 0.0, 0.0, 2.0], [0.0, 0.0, 1.0, 3.0], [0, 0, 0, 1.0]])  # Rz(90), t
+    box = aabb_to_box(T, [0.0, 2.0, -1.0, 1.0, 0.0, 4.0])
+    # local centre (1, 0, 2) -> Rz(90) (1, 0, 2) = (0, 1, 2) -> + t = (1, 3, 5)
+    np.testing.assert_allclose(box.center, [1.0, 3.0, 5.0])
+    np.testing.assert_allclose(box.extent, [2.0, 2.0, 4.0])
+    np.testing.assert_allclose(box.rotation, T[:3, :3])
+
+
+def test_sync_choices_are_reported(adt_converted):
+    root, report = adt_converted
+    s0, s1, s2 = report.sync
+    assert s0.clamped and s0.gt_query_ns == GT_START_NS and s0.rgb_ns < GT_START_NS
+    assert not s1.clamped and s1.gt_query_ns == s1.rgb_ns
+    assert abs(s1.depth_dt_ns) < 1_000_000 and s2.depth_dt_ns < -30_000_000  # frame 2 reuses frame 1's depth
+    text = report.summary()
+    assert "clamped" in text and "3 frames" in text
+    assert any("depth_images.vrs, frame 2" in w for w in report.warnings)
+    assert any("segmentations.vrs, frame 2" in w for w in report.warnings)
+    assert any("aria_trajectory.csv, frame 0" in w and "nearest valid time" in w for w in report.warnings)
+    meta = json.loads((root / "meta.json").read_text())
+    assert meta["num_frames"] == 3 and len(meta["adt"]["sync"]) == 3
+    assert meta["adt"]["sync"][0]["gt_clamped"] is True
+
+
+def test_missing_adt_file_is_named(tmp_path):
+    for name in os.listdir(ADT):
+        if name != "segmentations.vrs":
+            os.symlink(ADT / name, tmp_path / name)
+    with pytest.raises(InputError, match=r"segmentations\.vrs: file is missing"):
+        AdtSequence(tmp_path)
+    with pytest.raises(InputError, match="ADT sequence folder does not exist"):
+        AdtSequence(tmp_path / "nope")
+
+
+def test_rectification_rejects_bad_parameters():
+    with pytest.raises(ValueError, match="square"):
+        Rectification(width=640, height=480)
+    with pytest.raises(ValueError, match="positive"):
+        Rectification(focal=0.0)
