@@ -109,7 +109,9 @@ def test_empty_map_and_nothing_seen_is_undefined():
 def test_gt_columns_through_mask_map_and_directly():
     gt_ids = np.array([1, 2, 3])
     m = np.array([11, 12, 13, 14, NO_ID])
-    np.testing.assert_array_equal(gt_columns(m, gt_ids, {11: 1, 12: 1, 13: 2}), [0, 0, 1, NO_ID, NO_ID])
+    # listed ids are mapped; unlisted ones stand for themselves (3 -> GT 3), 14 is no GT id
+    m = np.array([11, 12, 13, 3, 14, NO_ID])
+    np.testing.assert_array_equal(gt_columns(m, gt_ids, {11: 1, 12: 1, 13: 2}), [0, 0, 1, 2, NO_ID, NO_ID])
     np.testing.assert_array_equal(gt_columns(np.array([3, 1, 5, NO_ID]), gt_ids, None), [2, 0, NO_ID, NO_ID])
 
 

@@ -7,7 +7,7 @@ writes ``RUN/metrics.json`` and returns an :class:`EvalReport`. The metric
 functions themselves are pure functions over numpy arrays in the submodules.
 """
 
-from egograph.eval.data import NO_ID, GTArrays, RunTracks, gt_arrays, gt_columns, load_run_tracks
+from egograph.eval.data import NO_ID, GTArrays, RunTracks, gt_arrays, gt_columns, load_mask_id_map, load_run_tracks
 from egograph.eval.detection import (
     IOU_THRESHOLDS,
     DetectionScores,
@@ -39,6 +39,7 @@ __all__ = [
     "RunTracks",
     "gt_arrays",
     "gt_columns",
+    "load_mask_id_map",
     "load_run_tracks",
     "IOU_THRESHOLDS",
     "DetectionScores",

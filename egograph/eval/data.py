@@ -10,6 +10,7 @@ file and the frame.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -240,14 +241,28 @@ def gt_arrays(gt: GroundTruth, path: str | Path = "gt/boxes.jsonl") -> GTArrays:
     return GTArrays(ids=ids, centers=centers, quat_wxyz=quats, extents=extents, visible_px=vis)
 
 
+def load_mask_id_map(path: str | Path) -> dict[int, int] | None:
+    """``gt/mask_id_map.json`` (``{"<mask id>": gt_id}``) — ``path`` is the
+    file or the sequence folder — or None when the sequence has none."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "gt" / "mask_id_map.json"
+    if not path.is_file():
+        return None
+    try:
+        return {int(k): int(v) for k, v in json.loads(path.read_text()).items()}
+    except (ValueError, TypeError, AttributeError) as e:
+        raise InputError(f"bad mask id map, expected {{\"<mask id>\": gt_id}} ({e})", path) from None
+
+
 def gt_columns(mask_ids: np.ndarray, gt_ids: np.ndarray, mask_id_map: dict[int, int] | None = None) -> np.ndarray:
     """The GT column each track stands for, :data:`NO_ID` where none.
 
-    A track stands for the GT object of its dominant mask id: ``mask_id``
-    mapped through ``mask_id_map`` when the sequence has one (ids missing from
-    the map have no GT counterpart), else the mask id itself — the rule of
-    :func:`egograph.output.writer.gt_id_for`, vectorised. Ids that are not
-    GT objects of the sequence map to :data:`NO_ID` too.
+    A track stands for the GT object of its dominant mask id: the id's entry
+    in ``mask_id_map`` when it has one (split fragments, unstable predicted
+    ids), else the mask id itself — the synthetic generator lists only the
+    ids that differ from a GT id, so clean ids pass through unchanged. Ids
+    that end up not being GT objects of the sequence are :data:`NO_ID`.
     """
     mask_ids = np.asarray(mask_ids, dtype=np.int64)
     ids = mask_ids.copy()
@@ -257,9 +272,7 @@ def gt_columns(mask_ids: np.ndarray, gt_ids: np.ndarray, mask_id_map: dict[int, 
         if len(keys):
             i = np.clip(np.searchsorted(keys, mask_ids), 0, len(keys) - 1)
             hit = keys[i] == mask_ids
-            ids = np.where(hit, vals[i], NO_ID)
-        else:
-            ids = np.full_like(mask_ids, NO_ID)
+            ids = np.where(hit, vals[i], mask_ids)
     out = np.full(len(ids), NO_ID, dtype=np.int64)
     if len(gt_ids):
         j = np.clip(np.searchsorted(gt_ids, ids), 0, len(gt_ids) - 1)

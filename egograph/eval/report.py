@@ -12,13 +12,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from egograph.errors import InputError
-from egograph.eval.data import GTArrays, RunTracks, gt_arrays, gt_columns, load_run_tracks
+from egograph.eval.data import GTArrays, RunTracks, gt_arrays, gt_columns, load_mask_id_map, load_run_tracks
 from egograph.eval.detection import IOU_THRESHOLDS, IoUFn, detection_scores, iou_matrix
 from egograph.eval.motion import gt_moving, motion_scores
 from egograph.eval.pcl import OSNOM_RADII, PAPER_RADII, curve_positions, pairwise_pcl, pcl_of_run
 from egograph.eval.trajectory import trajectory_errors
 from egograph.io.sequence import open_sequence
-from egograph.output.writer import load_mask_id_map
 
 SCHEMA_VERSION = 1
 
