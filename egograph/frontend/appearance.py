@@ -11,7 +11,8 @@ all crops of a frame in one batch.
   ``appearance.onnx_cache`` (this step needs torch) and run with onnxruntime;
   once the cache exists torch is not needed.
 * :class:`HistHogEmbedder` (``"histhog"``): no weights; an HSV colour
-  histogram of the mask's pixels plus a HOG descriptor of the crop.
+  histogram of the mask's pixels plus a HOG descriptor of the crop
+  (:func:`hog_descriptors`, vectorised over the batch).
 
 :func:`update_embedding` is the track update of Eq. 5 (right).
 """
@@ -115,16 +116,20 @@ def export_mobilenetv2_onnx(weights: str | Path, out: str | Path) -> Path:
     fd, tmp = tempfile.mkstemp(suffix=".onnx", dir=out.parent)
     os.close(fd)
     try:
-        torch.onnx.export(
-            net,
-            torch.zeros(1, 3, 112, 112),
-            tmp,
-            input_names=["input"],
-            output_names=["embedding"],
-            dynamic_axes={"input": {0: "batch", 2: "height", 3: "width"}, "embedding": {0: "batch"}},
-            opset_version=17,
-            dynamo=False,
-        )
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the legacy (TorchScript) exporter warns that it is legacy
+            torch.onnx.export(
+                net,
+                torch.zeros(1, 3, 112, 112),
+                tmp,
+                input_names=["input"],
+                output_names=["embedding"],
+                dynamic_axes={"input": {0: "batch", 2: "height", 3: "width"}, "embedding": {0: "batch"}},
+                opset_version=17,
+                dynamo=False,
+            )
         os.replace(tmp, out)
     finally:
         if os.path.exists(tmp):
@@ -180,13 +185,51 @@ class MobileNetV2Embedder:
 # --------------------------------------------------------------------------- colour histogram + HOG
 
 
+def hog_descriptors(gray: np.ndarray, cell: int = 8, bins: int = 9, block: int = 2) -> np.ndarray:
+    """Dalal-Triggs HOG of a batch of equal-size grey crops ``(M, S, S)``, all
+    at once: centred [-1, 0, 1] gradients, unsigned orientation (0-180 deg)
+    split linearly between the two nearest of ``bins`` bins, magnitude summed
+    per ``cell x cell`` cell, ``block x block``-cell blocks at a one-cell
+    stride, L2-Hys normalised (clip 0.2). Returns ``(M, D)`` float32.
+
+    (OpenCV 5 dropped ``cv2.HOGDescriptor`` from the main modules, hence this
+    vectorised numpy version.)"""
+    g = np.asarray(gray, dtype=np.float32)
+    M, S = g.shape[0], g.shape[1]
+    gx = np.zeros_like(g)
+    gy = np.zeros_like(g)
+    gx[:, :, 1:-1] = g[:, :, 2:] - g[:, :, :-2]
+    gy[:, 1:-1, :] = g[:, 2:, :] - g[:, :-2, :]
+    mag = np.hypot(gx, gy)
+    ang = np.mod(np.degrees(np.arctan2(gy, gx)), 180.0) * (bins / 180.0) - 0.5  # bin centres at k + 0.5
+    lo = np.floor(ang)
+    w_hi = ang - lo
+    lo_i = np.mod(lo.astype(np.int64), bins)
+    hi_i = np.mod(lo_i + 1, bins)
+    nc = S // cell
+    cy, cx = np.divmod(np.arange(S * S), S)
+    cidx = ((cy // cell).clip(max=nc - 1) * nc + (cx // cell).clip(max=nc - 1))
+    base = (np.arange(M)[:, None] * nc * nc + cidx[None, :]) * bins
+    hist = np.bincount((base + lo_i.reshape(M, -1)).ravel(), (mag * (1 - w_hi)).ravel(), M * nc * nc * bins)
+    hist += np.bincount((base + hi_i.reshape(M, -1)).ravel(), (mag * w_hi).ravel(), M * nc * nc * bins)
+    hist = hist.reshape(M, nc, nc, bins)
+    nb = nc - block + 1
+    blocks = np.concatenate(
+        [hist[:, i : i + nb, j : j + nb] for i in range(block) for j in range(block)], axis=-1
+    )  # (M, nb, nb, block*block*bins)
+    blocks = blocks / (np.linalg.norm(blocks, axis=-1, keepdims=True) + 1e-6)
+    blocks = np.minimum(blocks, 0.2)
+    blocks = blocks / (np.linalg.norm(blocks, axis=-1, keepdims=True) + 1e-6)
+    return blocks.reshape(M, -1).astype(np.float32)
+
+
 class HistHogEmbedder:
     """No-weights fallback: ``[HSV histogram of the mask pixels in the box ;
     HOG of the crop]``, each half L2-normalised, then the whole.
 
     The histogram has ``h_bins x s_bins x v_bins`` cells (hue 0-180 in
-    OpenCV); HOG uses ``cv2.HOGDescriptor`` on a ``hog_size`` square grey crop
-    (16 px blocks, 8 px stride and cells, 9 orientations).
+    OpenCV, square-rooted counts); HOG (:func:`hog_descriptors`) runs on
+    ``hog_size`` square grey crops, 8 px cells, 2 x 2-cell blocks, 9 bins.
     """
 
     def __init__(self, hog_size: int = 64, bins: tuple[int, int, int] = (16, 4, 4)):
@@ -194,8 +237,8 @@ class HistHogEmbedder:
             raise ConfigError(f"HistHogEmbedder: hog_size must be a multiple of 8 and >= 16, got {hog_size}")
         self.hog_size = int(hog_size)
         self.bins = tuple(int(b) for b in bins)
-        self.hog = cv2.HOGDescriptor((hog_size, hog_size), (16, 16), (8, 8), (8, 8), 9)
-        self.hog_dim = int(self.hog.getDescriptorSize())
+        nb = hog_size // 8 - 1
+        self.hog_dim = nb * nb * 36
         self.hist_dim = int(np.prod(self.bins))
         self.dim = self.hist_dim + self.hog_dim
 
@@ -206,9 +249,11 @@ class HistHogEmbedder:
         out = np.zeros((len(b), self.dim), np.float32)
         if len(b) == 0:
             return out
-        hsv = cv2.cvtColor(img if img.dtype == np.uint8 else img.astype(np.uint8), cv2.COLOR_RGB2HSV)
-        gray = cv2.cvtColor(img if img.dtype == np.uint8 else img.astype(np.uint8), cv2.COLOR_RGB2GRAY)
+        img = img if img.dtype == np.uint8 else np.clip(img, 0, 255).astype(np.uint8)
+        hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
+        gray = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
         ranges = [0, 180, 0, 256, 0, 256]
+        crops = np.empty((len(b), self.hog_size, self.hog_size), np.uint8)
         for k, (x0, y0, x1, y1) in enumerate(b):
             m = None
             if masks is not None:
@@ -216,9 +261,9 @@ class HistHogEmbedder:
                 if mk.shape == (y1 - y0, x1 - x0) and mk.any():
                     m = mk.astype(np.uint8)
             h = cv2.calcHist([hsv[y0:y1, x0:x1]], [0, 1, 2], m, list(self.bins), ranges).ravel()
-            g = cv2.resize(gray[y0:y1, x0:x1], (self.hog_size, self.hog_size), interpolation=cv2.INTER_AREA)
-            out[k, : self.hist_dim] = l2_normalize(np.sqrt(h))  # Hellinger-style
-            out[k, self.hist_dim :] = l2_normalize(self.hog.compute(g).ravel())
+            out[k, : self.hist_dim] = l2_normalize(np.sqrt(h))
+            crops[k] = cv2.resize(gray[y0:y1, x0:x1], (self.hog_size, self.hog_size), interpolation=cv2.INTER_AREA)
+        out[:, self.hist_dim :] = l2_normalize(hog_descriptors(crops))
         return l2_normalize(out)
 
 
