@@ -132,6 +132,8 @@ def test_gt_id_identity_and_predicted_masks(tmp_path):
     w2 = RunWriter(tmp_path / "r2", cfg, "s", "online", "egotrack3d")
     w2.write_scene([summary(1, [0, 0, 0], {12: 3})], 0, np.zeros((0, 3)), None)
     assert read_scene(tmp_path / "r2")["objects"][0]["gt_id"] is None  # predicted masks: no GT identity
+    w2.write_scene([summary(1, [0, 0, 0], {12: 3})], 0, np.zeros((0, 3)), {12: 4})
+    assert read_scene(tmp_path / "r2")["objects"][0]["gt_id"] == 4  # degraded masks with a map
     w.close()
     w2.close()
 
@@ -166,6 +168,9 @@ def test_atomic_write_keeps_old_file_on_crash(tmp_path, monkeypatch):
     assert (tmp_path / "r" / "scene.json").read_bytes() == before
     assert not (tmp_path / "r" / "summary.json").exists()
     assert [p.name for p in (tmp_path / "r").iterdir() if p.name.endswith(".tmp")] == []
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    assert (tmp_path / "r" / "scene.json").stat().st_mode == plain.stat().st_mode  # not mkstemp's 0600
     # a stale partial temp file (a SIGKILL between write and rename) does not disturb readers
     (tmp_path / "r" / ".scene.json.abc.tmp").write_text('{"schema_version": 1, "obj')
     assert read_scene(tmp_path / "r")["num_frames"] == 1

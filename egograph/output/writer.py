@@ -66,15 +66,34 @@ def dumps(obj: Any, indent: int | None = None) -> str:
     return json.dumps(obj, indent=indent, allow_nan=False)
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_umask()
+
+
+def make_temp(path: Path, suffix: str = ".tmp") -> str:
+    """A temp file next to ``path`` (same filesystem, so ``os.replace`` is
+    atomic) with the permissions a plain ``open(path, "w")`` would give
+    (``mkstemp`` alone makes it 0600)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    os.chmod(tmp, _FILE_MODE)
+    return tmp
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically: a temp file in the same folder,
     fsync'ed, then ``os.replace``. On any error the temp file is removed and
     an existing ``path`` is left untouched."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = make_temp(path)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
@@ -322,10 +341,10 @@ class RunWriter:
         current file: the new file is written to a temp file first."""
         self._tracks.flush()
         self._tracks.close()
-        fd, tmp = tempfile.mkstemp(prefix=f".{TRACKS}.", suffix=".tmp", dir=self.out)
+        tmp = make_temp(self.tracks_path)
         n = 0
         try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
+            with open(tmp, "w", encoding="utf-8") as f:
                 for line in lines:
                     d = frame_result_to_json(line) if isinstance(line, FrameResult) else _normalise_line(line)
                     f.write(dumps(d) + "\n")
@@ -354,11 +373,12 @@ class RunWriter:
         """``scene.json`` (atomic) and ``objects/<id>.ply``.
 
         ``gt_map``: the sequence's ``gt/mask_id_map.json`` (``None``: mask id =
-        GT id). ``gt_masks``: whether the input masks are GT masks (default:
-        ``config.pipeline.mask_dir == "masks"``); when not, ``gt_id`` is null.
+        GT id). ``gt_masks``: whether the input mask ids identify GT objects
+        (default: a map is given, or ``config.pipeline.mask_dir == "masks"``,
+        the clean masks); when not, ``gt_id`` is null.
         """
         if gt_masks is None:
-            gt_masks = self.config.pipeline.mask_dir == "masks"
+            gt_masks = gt_map is not None or self.config.pipeline.mask_dir == "masks"
         summaries = sorted(summaries, key=lambda s: s.track_id)
         cam = np.asarray(camera_path, dtype=np.float64).reshape(-1, 3)
         scene = {

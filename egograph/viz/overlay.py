@@ -4,7 +4,6 @@ projected with each frame's pose and intrinsics."""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import cv2
@@ -155,7 +154,7 @@ def render_overlay(
     import imageio.v3 as iio
 
     from egograph.errors import InputError
-    from egograph.output.writer import read_tracks
+    from egograph.output.writer import make_temp, read_tracks
 
     frames = [int(l["frame"]) for l in read_tracks(run)]
     chosen = set(select_frames(frames, max_frames))
@@ -170,8 +169,7 @@ def render_overlay(
     if not images:
         raise InputError("the run has no frames", Path(run) / "tracks.jsonl")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".gif", dir=path.parent)
-    os.close(fd)
+    tmp = make_temp(path, ".gif")
     try:
         iio.imwrite(tmp, np.stack(images), extension=".gif", duration=int(round(1000 / fps)), loop=0)
         os.replace(tmp, path)
