@@ -151,6 +151,12 @@ def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
     centers = _r([t.box.center for t in tracks], DECIMALS["position"])
     extents = _r([t.box.extent for t in tracks], DECIMALS["position"])
     quats = _r(_quats([t.box.rotation for t in tracks]), DECIMALS["quat"])
+    has_cov = [k for k, t in enumerate(tracks) if t.covariance is not None]
+    covs: list = [None] * len(tracks)
+    if has_cov:
+        batch = _r(np.stack([np.asarray(tracks[k].covariance, dtype=np.float64).reshape(3, 3) for k in has_cov]), DECIMALS["cov"])
+        for k, c in zip(has_cov, batch):
+            covs[k] = c
     out = []
     for k, t in enumerate(tracks):
         out.append(
@@ -162,7 +168,7 @@ def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
                 "moving": bool(t.moving),
                 "visible": bool(t.visible),
                 "mask_id": dominant_mask_id(t.mask_id_counts),
-                "cov_center": None if t.covariance is None else _r(t.covariance, DECIMALS["cov"]),
+                "cov_center": covs[k],
             }
         )
     return out
