@@ -66,19 +66,20 @@ def _split_line(ys, xs, rng):
 
 def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, relabel=None,
                   p_drop: float = 0.05, p_morph: float = 0.3, p_split: float = 0.05, p_merge: float = 0.05,
-                  max_morph_px: int = 2, min_area: int = 0) -> np.ndarray:
+                  max_morph_px: int = 2, min_area: int = 0, exclude: np.ndarray | None = None) -> np.ndarray:
     """A degraded copy of an instance mask.
 
     ``relabel(gt_id) -> id`` gives the output id of each object (identity for
     ``masks/``; unstable ids for ``masks_pred/``); split fragments always get
-    a fresh id from ``ids``. Loops run over objects, never pixels.
+    a fresh id from ``ids``; merged neighbours take the id of the one with
+    more pixels. ``exclude`` (bool, e.g. the hand) stays 0. Loops run over
+    objects, never pixels.
     """
     out = np.zeros_like(mask)
     labels = np.unique(mask)
     labels = labels[labels > 0]
     kernel = {r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)) for r in range(1, max_morph_px + 1)}
     H, W = mask.shape
-    areas = {}
     order = []
     for lab in labels:
         ys, xs = np.nonzero(mask == lab)
@@ -95,13 +96,15 @@ def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, 
             continue
         oid = int(lab) if relabel is None else relabel(int(lab))
         region = out[y0:y1, x0:x1]
-        free = region[cy, cx] == 0  # dilation never overwrites another object
+        # dilation grows into background only, never over another object
+        free = (region[cy, cx] == 0) & np.isin(mask[y0:y1, x0:x1][cy, cx], (0, lab))
+        if exclude is not None:
+            free &= ~exclude[y0:y1, x0:x1][cy, cx]
         vals = np.full(len(cy), oid, out.dtype)
         if len(cy) > 40 and rng.random() < p_split:
             side = _split_line(cy, cx, rng)
             vals[side] = ids.new(int(lab))
         region[cy[free], cx[free]] = vals[free]
-        areas[oid] = len(cy)
         order.append((oid, (y0, y1, x0, x1)))
     if p_merge > 0 and len(order) > 1:
         for oid, (y0, y1, x0, x1) in order:
@@ -113,7 +116,8 @@ def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, 
             if len(neigh) == 0:
                 continue
             other = int(neigh[0])
-            keep, gone = (oid, other) if areas.get(oid, 0) >= areas.get(other, 0) else (other, oid)
+            n_oid, n_other = int((out == oid).sum()), int((out == other).sum())
+            keep, gone = (oid, other) if n_oid >= n_other else (other, oid)
             out[out == gone] = keep
     return out
 
@@ -122,9 +126,11 @@ def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, 
 class PoseDegrader:
     """Degrades clean camera poses frame by frame (streaming).
 
-    Drift integrates the clean relative motion with a scale error and a yaw
-    rate per metre (both drawn once, ~``drift_rate``), plus a random walk;
-    jitter adds independent noise to each output pose only.
+    Drift integrates the clean motion with a scale error drawn once
+    (``drift_rate`` x U(0.5, 1), either sign), a random walk in yaw
+    (``0.2 drift_rate`` rad per sqrt(metre)) and a random walk in position
+    (``0.3 drift_rate`` per metre step): about ``drift_rate`` of the distance
+    travelled. Jitter adds independent noise to each output pose only.
     """
 
     rng: np.random.Generator
@@ -136,7 +142,6 @@ class PoseDegrader:
 
     def __post_init__(self):
         self.scale_err = self.drift_rate * self.rng.choice([-1.0, 1.0]) * self.rng.uniform(0.5, 1.0)
-        self.yaw_per_m = self.drift_rate * self.rng.choice([-1.0, 1.0]) * self.rng.uniform(0.5, 1.0)
 
     def __call__(self, T_clean: np.ndarray) -> np.ndarray:
         if self._prev_clean is None or self.drift_rate <= 0:
@@ -146,7 +151,7 @@ class PoseDegrader:
             # the motion in the world frame, perturbed: scale error, yaw drift, random walk
             step_w = T_clean[:3, 3] - self._prev_clean[:3, 3]
             L = float(np.linalg.norm(step_w))
-            dyaw = self.yaw_per_m * L + self.rng.normal(0, 0.3 * self.drift_rate * L + 1e-6)
+            dyaw = self.rng.normal(0.0, 0.2 * self.drift_rate * np.sqrt(L) + 1e-9)
             Rz = Rotation.from_rotvec([0, 0, dyaw]).as_matrix()
             walk = self.rng.normal(0, 0.3 * self.drift_rate * L + 1e-9, 3)
             T = self._drifted.copy()
@@ -157,6 +162,8 @@ class PoseDegrader:
             R_err = R_prev_d @ self._prev_clean[:3, :3].T
             T[:3, :3] = R_new
             T[:3, 3] = self._drifted[:3, 3] + (1 + self.scale_err) * (Rz @ R_err @ step_w) + walk
+            u, _, vt = np.linalg.svd(T[:3, :3])
+            T[:3, :3] = u @ vt
             self._drifted = T
         self._prev_clean = T_clean.copy()
         out = self._drifted.copy()

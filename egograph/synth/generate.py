@@ -194,11 +194,11 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         mask = r.instance
         if opts.mask_noise:
             mask = degrade_masks(r.instance, r_mask, split_ids, p_drop=opts.mask_drop_prob, p_morph=opts.mask_morph_prob,
-                                 p_split=opts.mask_split_prob, p_merge=opts.mask_merge_prob)
+                                 p_split=opts.mask_split_prob, p_merge=opts.mask_merge_prob, exclude=hand_px)
         pred = None
         if opts.pred_masks:
             pred = degrade_masks(r.instance, r_pred, pred_ids, relabel=pred_relabel, p_drop=0.12, p_morph=0.5,
-                                 p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20)
+                                 p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20, exclude=hand_px)
         T_read = pose_deg(T_clean) if poses_degraded else T_clean
         pts = None
         if opts.points_per_frame > 0:
