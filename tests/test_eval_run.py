@@ -140,6 +140,14 @@ def test_bad_inputs_name_file_and_frame(tmp_path):
     with pytest.raises(InputError) as e:
         evaluate_run(seq, bad)
     assert e.value.frame == 1
+    dup = write_run(tmp_path / "dup", [[track(1, c[0, 0], mask_id=1), track(1, c[0, 1], mask_id=2)]])
+    with pytest.raises(InputError, match="appears twice") as e:
+        evaluate_run(seq, dup)
+    assert e.value.frame == 0
+    short = write_run(tmp_path / "short", [[], [track(1, [0.0, 1.0], mask_id=1)]])
+    with pytest.raises(InputError, match="3 numbers") as e:
+        evaluate_run(seq, short)
+    assert e.value.frame == 1
     nogt = tmp_path / "nogt"
     write_gt_sequence(nogt, [1], c[:, :1], vis[:, :1])
     import shutil

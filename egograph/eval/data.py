@@ -70,11 +70,29 @@ class RunTracks:
         ]
 
 
-def _vec(obj: dict, key: str, n: int, path: Path, frame: int) -> list[float]:
-    v = obj.get(key)
-    if not isinstance(v, list) or len(v) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
-        raise InputError(f"object {obj.get('id')!r}: '{key}' must be a list of {n} numbers, got {v!r}", path, frame)
-    return v
+def _line_arrays(objs: list, path: Path, frame: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One line's objects as arrays: ids (n,), values (n, 11) = centre,
+    quat, extent, confidence; flags (n, 2) = moving, visible; mask ids (n,)."""
+    if not objs:
+        return np.zeros(0, np.int64), np.zeros((0, 11)), np.zeros((0, 2), bool), np.zeros(0, np.int64)
+    try:
+        if any((len(o["center"]), len(o["quat_wxyz"]), len(o["extent"])) != (3, 4, 3) for o in objs):
+            raise InputError("bad object: 'center' must have 3 numbers, 'quat_wxyz' 4 and 'extent' 3", path, frame)
+        ids = np.array([o["id"] for o in objs], dtype=np.int64)
+        vals = np.array(
+            [
+                [*o["center"], *o["quat_wxyz"], *o["extent"], 1.0 if o.get("confidence") is None else o["confidence"]]
+                for o in objs
+            ],
+            dtype=np.float64,
+        )
+        flags = np.array([(bool(o.get("moving", False)), bool(o.get("visible", False))) for o in objs], dtype=bool)
+        masks = np.array([NO_ID if o.get("mask_id") is None else o["mask_id"] for o in objs], dtype=np.int64)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"bad object: every object needs an integer 'id' and numeric 'center', 'quat_wxyz', 'extent' ({e!r})", path, frame) from None
+    if len(np.unique(ids)) != len(ids):
+        raise InputError(f"an object id appears twice: {sorted(ids.tolist())}", path, frame)
+    return ids, vals, flags, masks
 
 
 def load_run_tracks(run: str | Path) -> RunTracks:
@@ -88,55 +106,31 @@ def load_run_tracks(run: str | Path) -> RunTracks:
     path = path if path.is_file() else path / TRACKS
     frames: list[int] = []
     stamps: list[int] = []
-    poses: list[list[float]] = []
+    poses: list[np.ndarray] = []
     counts: list[int] = []
-    ids: list[int] = []
-    vecs: list[list[float]] = []  # center(3) quat(4) extent(3) confidence(1)
-    flags: list[tuple[bool, bool]] = []
-    masks: list[int] = []
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     for d in read_tracks(path):
         frame = d.get("frame")
         if not isinstance(frame, int):
             raise InputError(f"'frame' must be an integer, got {frame!r}", path, frames[-1] + 1 if frames else None)
         if frames and frame <= frames[-1]:
             raise InputError(f"frame {frame} is not after the previous line's frame {frames[-1]}", path, frame)
-        T = d.get("T_world_camera")
-        if not isinstance(T, list) or len(T) != 16 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in T):
-            raise InputError("'T_world_camera' must be 16 numbers (row-major 4x4)", path, frame)
+        try:
+            T = np.array(d.get("T_world_camera"), dtype=np.float64).reshape(4, 4)
+        except (TypeError, ValueError):
+            raise InputError("'T_world_camera' must be 16 numbers (row-major 4x4)", path, frame) from None
         objs = d["objects"]
         if not isinstance(objs, list):
             raise InputError("'objects' must be a list", path, frame)
-        seen_ids: set[int] = set()
-        try:
-            for o in objs:
-                oid = int(o["id"])
-                if oid in seen_ids:
-                    raise InputError(f"object id {oid} appears twice", path, frame)
-                seen_ids.add(oid)
-                mid = o.get("mask_id")
-                conf = o.get("confidence")
-                ids.append(oid)
-                vecs.append(
-                    _vec(o, "center", 3, path, frame)
-                    + _vec(o, "quat_wxyz", 4, path, frame)
-                    + _vec(o, "extent", 3, path, frame)
-                    + [1.0 if conf is None else float(conf)]
-                )
-                flags.append((bool(o.get("moving", False)), bool(o.get("visible", False))))
-                masks.append(NO_ID if mid is None else int(mid))
-        except (KeyError, TypeError, ValueError) as e:
-            raise InputError(f"bad object ({e!r})", path, frame) from None
+        parts.append(_line_arrays(objs, path, frame))
         frames.append(frame)
         stamps.append(int(d.get("timestamp_ns", 0)))
         poses.append(T)
         counts.append(len(objs))
     if not frames:
         raise InputError("no frames in file", path)
-    try:
-        V = np.asarray(vecs, dtype=np.float64).reshape(-1, 11)
-        T_all = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"non-numeric values ({e})", path) from None
+    V = np.concatenate([p[1] for p in parts])
+    T_all = np.stack(poses)
     row_start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     row_frame = np.repeat(np.arange(len(frames)), counts)
     bad = ~np.all(np.isfinite(V[:, :10]), axis=1) | np.any(V[:, 7:10] < 0, axis=1)
@@ -150,19 +144,19 @@ def load_run_tracks(run: str | Path) -> RunTracks:
     if not np.all(np.isfinite(T_all)):
         p = int(np.argmax(~np.all(np.isfinite(T_all), axis=(1, 2))))
         raise InputError("'T_world_camera' has non-finite values", path, frames[p])
-    flags_a = np.asarray(flags, dtype=bool).reshape(-1, 2)
+    flags_a = np.concatenate([p[2] for p in parts])
     return RunTracks(
         frames=np.asarray(frames, dtype=np.int64),
         timestamps_ns=np.asarray(stamps, dtype=np.int64),
         T_world_camera=T_all,
         row_start=row_start,
-        ids=np.asarray(ids, dtype=np.int64),
+        ids=np.concatenate([p[0] for p in parts]),
         centers=V[:, 0:3].copy(),
         quat_wxyz=V[:, 3:7] / qn[:, None],
         extents=V[:, 7:10].copy(),
         moving=flags_a[:, 0].copy(),
         visible=flags_a[:, 1].copy(),
-        mask_ids=np.asarray(masks, dtype=np.int64),
+        mask_ids=np.concatenate([p[3] for p in parts]),
         confidence=V[:, 10].copy(),
     )
 
