@@ -114,6 +114,7 @@ class BackendConfig:
     trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" (docs/backend.md)
     relinearize_threshold: float = 0.01
     covariances: bool = True
+    slam_covariances_per_frame: int = 1  # online-slam: marginals refreshed per frame (stalest in-view first; 0 = all)
     optimize_cameras_offline: bool = False
 
 

@@ -152,8 +152,9 @@ class ObjectLayer:
             for obs in result.observations:
                 self._drop(up, t, obs.track_id, f"camera pose invalid ({bad})")
             return up
-        for obs in result.observations:
-            reason = self._invalid(obs, t)
+        pose_bad = _pose_problems([o.T_camera_object for o in result.observations])
+        for obs, pb in zip(result.observations, pose_bad):
+            reason = pb or self._invalid(obs, t)
             if reason is not None:
                 self._drop(up, t, getattr(obs, "track_id", -1), reason)
                 continue
@@ -238,9 +239,6 @@ class ObjectLayer:
             return f"track id {j} outside [0, {MAX_TRACK_ID}]"
         if int(obs.frame_index) != t:
             return f"observation frame {obs.frame_index} != frame {t}"
-        bad = is_valid_pose(np.asarray(obs.T_camera_object, dtype=np.float64), tol=1e-3)
-        if bad is not None:
-            return f"T_camera_object invalid ({bad})"
         ext = np.asarray(obs.extent, dtype=np.float64)
         if ext.shape != (3,) or not np.all(np.isfinite(ext)) or np.any(ext <= 0):
             return f"extent {ext.tolist()} is not 3 positive finite numbers"
@@ -401,6 +399,35 @@ class ObjectLayer:
                     up.touched_keys.add(k)
             if graph is not None:
                 graph.add(to_factor(rec, self.kernel))
+
+
+def _pose_problems(poses: list, tol: float = 1e-3) -> list[str | None]:
+    """Why each 4x4 of ``poses`` is not a finite rigid transform (``None``
+    when it is), checked for the whole frame at once."""
+    out: list[str | None] = [None] * len(poses)
+    if not poses:
+        return out
+    try:
+        T = np.asarray(poses, dtype=np.float64)
+    except (ValueError, TypeError):
+        T = None
+    if T is None or T.shape != (len(poses), 4, 4):
+        return [None if is_valid_pose(np.asarray(p, dtype=np.float64), tol) is None
+                else f"T_camera_object invalid ({is_valid_pose(np.asarray(p, dtype=np.float64), tol)})"
+                for p in poses]
+    finite = np.isfinite(T).all(axis=(1, 2))
+    R = np.where(finite[:, None, None], T[:, :3, :3], 0.0)
+    ortho = np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max(axis=(1, 2))
+    det = np.linalg.det(R)
+    row = np.abs(T[:, 3] - np.array([0.0, 0.0, 0.0, 1.0])).max(axis=1)
+    for i in np.flatnonzero(~finite | (ortho > tol) | (np.abs(det - 1) > tol) | ~(row <= tol)):
+        if not finite[i]:
+            out[i] = "T_camera_object has non-finite values"
+        elif not row[i] <= tol:
+            out[i] = "T_camera_object's last row is not [0 0 0 1]"
+        else:
+            out[i] = f"T_camera_object rotation is not orthonormal (error {max(ortho[i], abs(det[i] - 1)):.2e})"
+    return out
 
 
 def raw_records(layer: ObjectLayer, camera_key: Callable[[int], int] | None, cameras: np.ndarray | None = None,

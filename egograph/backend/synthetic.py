@@ -130,13 +130,14 @@ def make_problem(
     return SyntheticProblem(results, cams, traj, extents, moving_ids, fps)
 
 
-def split_track(problem: SyntheticProblem, track: int, new_id: int, merge_frame: int, switch_frame: int | None = None
-                ) -> SyntheticProblem:
+def split_track(problem: SyntheticProblem, track: int, new_id: int, merge_frame: int | None = None,
+                switch_frame: int | None = None) -> SyntheticProblem:
     """Relabel ``track``'s observations before ``switch_frame`` (default the
     first half of its observations) as ``new_id``, then emit ``Merge(track,
-    new_id)`` at ``merge_frame``: one object seen as two tracks, later fused."""
+    new_id)`` at ``merge_frame`` (default its last observation): one object seen as two tracks, later fused."""
     frames = [r.frame_index for r in problem.results if any(o.track_id == track for o in r.observations)]
     sw = frames[len(frames) // 2] if switch_frame is None else switch_frame
+    merge_frame = max(sw, merge_frame if merge_frame is not None else frames[-1])
     for r in problem.results:
         for o in r.observations:
             if o.track_id == track and r.frame_index < sw:
