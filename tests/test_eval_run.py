@@ -73,6 +73,11 @@ def test_perfect_run_scores_100_and_writes_metrics(tmp_path):
     assert pw["offsets_frames"] == [0, 30, 60, 150, 300]
     assert pw["0.3"][0] == 100.0
     assert "PCL_0.3" in rep.table() and "100.00" in rep.table()
+    before = (run / "metrics.json").read_text()
+    rep5 = evaluate_run(seq, run, settings=EvalSettings(curve_every=5, radii=(0.3,)), write=False)
+    assert rep5.to_dict()["pcl_curve"]["frames"] == [0, 5, 10, 11]
+    assert list(rep5.to_dict()["pcl"]) == ["0.3", "avg"]
+    assert (run / "metrics.json").read_text() == before
 
 
 def test_errors_through_a_mask_id_map_and_refined_poses(tmp_path):
