@@ -160,15 +160,20 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
-    g = common.add_mutually_exclusive_group()
-    g.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors")
-    g.add_argument("-v", "--verbose", action="store_true", help="debug logging and tracebacks")
+    def verbosity(default):
+        parent = argparse.ArgumentParser(add_help=False)
+        g = parent.add_mutually_exclusive_group()
+        g.add_argument("-q", "--quiet", action="store_true", default=default, help="print nothing but errors")
+        g.add_argument("-v", "--verbose", action="store_true", default=default, help="debug logging and tracebacks")
+        return parent
 
+    # -q/-v work before or after the command: the subcommands' copies default to
+    # SUPPRESS so they never overwrite a flag given before the command.
+    common = verbosity(argparse.SUPPRESS)
     p = argparse.ArgumentParser(
         prog="egograph",
         description="A persistent 3D map of every object an egocentric camera has seen (EgoTrack3D + GTSAM).",
-        parents=[common],
+        parents=[verbosity(False)],
     )
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

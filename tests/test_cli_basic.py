@@ -42,3 +42,13 @@ def test_missing_sequence_is_one_line(tmp_path):
     assert "Traceback" not in r.stderr
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert lines == [f"egograph run: error: {tmp_path / 'missing'}: sequence folder does not exist"]
+
+
+def test_quiet_before_or_after_the_command():
+    from egograph.cli import build_parser
+
+    p = build_parser()
+    assert p.parse_args(["-q", "validate", "x"]).quiet is True
+    assert p.parse_args(["validate", "-q", "x"]).quiet is True
+    a = p.parse_args(["validate", "x"])
+    assert a.quiet is False and a.verbose is False
