@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -219,3 +220,20 @@ def test_rectification_rejects_bad_parameters():
         Rectification(width=640, height=480)
     with pytest.raises(ValueError, match="positive"):
         Rectification(focal=0.0)
+
+
+def test_output_folder_rules(tmp_path, adt_converted):
+    from egograph.io.adt import convert_adt
+
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match="not empty and is not an egograph sequence"):
+        convert_adt(ADT, tmp_path, progress=False)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+    # an earlier sequence is replaced whole: no stale frame survives
+    old = tmp_path / "old"
+    shutil.copytree(adt_converted[0], old)
+    shutil.copy(old / "rgb" / "000000.png", old / "rgb" / "000007.png")
+    assert any("000007.png, frame 7: file beyond the last frame" in p for p in validate_sequence(old))
+    convert_adt(ADT, old, progress=False)
+    assert not (old / "rgb" / "000007.png").exists()
+    assert validate_sequence(old) == []

@@ -347,13 +347,23 @@ class AdtSequence:
             raise IndexError(index)
         dp, adt = self._dp, self._adt
         t = int(self.timestamps_ns[index])
-        with _native_output_captured():
-            img = dp.get_aria_image_by_timestamp_ns(t, self.stream)
-            dep = dp.get_depth_image_by_timestamp_ns(t, self.stream)
-            seg = dp.get_segmentation_image_by_timestamp_ns(t, self.stream)
-            tq, clamped = self._gt_time(index, t)
-            pose = adt.get_interpolated_aria_3d_pose_at_timestamp_ns(dp, tq)
-            boxes = adt.get_interpolated_object_3d_boundingboxes_at_timestamp_ns(dp, tq)
+        tq, clamped = self._gt_time(index, t)
+        queries = (
+            ("video.vrs", lambda: dp.get_aria_image_by_timestamp_ns(t, self.stream)),
+            ("depth_images.vrs", lambda: dp.get_depth_image_by_timestamp_ns(t, self.stream)),
+            ("segmentations.vrs", lambda: dp.get_segmentation_image_by_timestamp_ns(t, self.stream)),
+            ("aria_trajectory.csv", lambda: adt.get_interpolated_aria_3d_pose_at_timestamp_ns(dp, tq)),
+            ("3d_bounding_box.csv", lambda: adt.get_interpolated_object_3d_boundingboxes_at_timestamp_ns(dp, tq)),
+        )
+        records = []
+        with _native_output_captured() as log:
+            for name, query in queries:
+                try:
+                    records.append(query())
+                except Exception as e:  # pybind RuntimeError from a corrupt record
+                    detail = _last_error_lines(log())
+                    raise InputError(f"projectaria_tools cannot read it ({e}{'; ' + detail if detail else ''})", self.src / name, index) from None
+        img, dep, seg, pose, boxes = records
         for rec, name in ((img, "video.vrs"), (dep, "depth_images.vrs"), (seg, "segmentations.vrs"), (pose, "aria_trajectory.csv"), (boxes, "3d_bounding_box.csv")):
             if not rec.is_valid():
                 raise InputError(f"no valid record at t={t} ns", self.src / name, index)
@@ -468,6 +478,36 @@ class ConvertReport:
         return "\n".join(lines)
 
 
+SEQUENCE_ENTRIES = ("meta.json", "intrinsics.json", "poses.txt", "rgb", "depth", "masks", "masks_pred", "hands", "points", "gt")
+
+
+def _prepare_output(out: Path) -> None:
+    """An output folder must be new, empty, or a previous egograph sequence
+    (whose entries are then removed, so no stale frames survive)."""
+    import json
+    import shutil
+
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise InputError("output path exists and is not a folder", out)
+    if not any(out.iterdir()):
+        return
+    meta = out / "meta.json"
+    try:
+        is_seq = json.loads(meta.read_text()).get("format") == "egograph-sequence"
+    except (OSError, ValueError, AttributeError):
+        is_seq = False
+    if not is_seq:
+        raise InputError("output folder is not empty and is not an egograph sequence; refusing to overwrite", out)
+    for name in SEQUENCE_ENTRIES:
+        p = out / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
+
+
 def convert_adt(
     src: str | Path,
     out: str | Path,
@@ -477,6 +517,8 @@ def convert_adt(
 ) -> ConvertReport:
     """Convert an ADT sequence folder to an egograph sequence folder (streaming,
     one frame in memory at a time). See the module docstring for every choice.
+
+    ``out`` must be new, empty, or an earlier egograph sequence (replaced).
     """
     from egograph.io.sequence import SequenceWriter
 
@@ -485,6 +527,7 @@ def convert_adt(
     out = Path(out)
     if out.resolve() == seq.src.resolve():
         raise InputError("output folder must differ from the ADT folder", out)
+    _prepare_output(out)
     ts = seq.timestamps_ns
     fps = float(1e9 / np.median(np.diff(ts))) if len(ts) > 1 else 30.0
     writer = SequenceWriter(out, seq.intrinsics, name=seq.src.name, fps=round(fps, 3), source=f"adt:{seq.src}")
