@@ -117,6 +117,46 @@ class LKTracker:
         return tracks, vis
 
 
+class DISFlowTracker:
+    """Points moved by dense DIS optical flow (``cv2.DISOpticalFlow``) between
+    consecutive frames, with a forward-backward check on the backward flow.
+
+    Cost per step is two dense flows, whatever the number of points. Dense
+    variational flow also fills in weakly textured surfaces (flat-shaded
+    objects) where Lucas-Kanade has nothing to lock on to.
+    """
+
+    PRESETS = {"ultrafast": 0, "fast": 1, "medium": 2}
+
+    def __init__(self, preset: str = "fast", fb_threshold_px: float = 1.0):
+        if preset not in self.PRESETS:
+            raise ConfigError(f"DIS preset must be one of {sorted(self.PRESETS)}, got {preset!r}")
+        self.dis = cv2.DISOpticalFlow_create(self.PRESETS[preset])
+        self.fb_threshold_px = float(fb_threshold_px)
+
+    @staticmethod
+    def _sample(flow: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        mx = np.ascontiguousarray(xy[:, 0].reshape(-1, 1), np.float32)
+        my = np.ascontiguousarray(xy[:, 1].reshape(-1, 1), np.float32)
+        return cv2.remap(flow, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
+
+    def step(self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p0 = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
+        if len(p0) == 0:
+            return p0.copy(), np.zeros(0, bool)
+        a, b = _as_gray_u8(prev_gray), _as_gray_u8(next_gray)
+        fwd = self.dis.calc(a, b, None)
+        bwd = self.dis.calc(b, a, None)
+        p1 = p0 + self._sample(fwd, p0)
+        back = p1 + self._sample(bwd, p1)
+        h, w = b.shape[:2]
+        inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
+        ok = inside & (np.linalg.norm(back - p0, axis=1) <= self.fb_threshold_px) & np.all(np.isfinite(p1), axis=1)
+        return p1, ok
+
+    track = LKTracker.track
+
+
 class CoTracker3Tracker:
     """CoTracker3 (the paper's point tracker) from a local checkpoint.
 
@@ -176,6 +216,8 @@ def make_point_tracker(cfg) -> PointTracker:
     """The tracker named by ``cfg.tracker`` (a :class:`~egograph.config.MotionConfig`)."""
     if cfg.tracker == "lk":
         return LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px)
+    if cfg.tracker == "dis":
+        return DISFlowTracker("fast", cfg.fb_threshold_px)
     if cfg.tracker == "cotracker3":
         return CoTracker3Tracker(cfg.cotracker_checkpoint)
-    raise ConfigError(f'motion.tracker must be "lk" or "cotracker3", got {cfg.tracker!r}')
+    raise ConfigError(f'motion.tracker must be "lk", "dis" or "cotracker3", got {cfg.tracker!r}')
