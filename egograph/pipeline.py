@@ -22,7 +22,7 @@ import numpy as np
 
 from egograph.config import Config
 from egograph.errors import ConfigError
-from egograph.io.sequence import open_sequence
+from egograph.io.sequence import open_sequence, read_mask_id_map
 
 log = logging.getLogger("egograph.pipeline")
 
@@ -162,7 +162,7 @@ def run_sequence(
             backend_stats["finalize_ms"] = round((time.perf_counter() - t0) * 1e3, 3)
         summaries = tracker.summaries()
         camera_path = np.array([T[:3, 3] for T in cameras]) if cameras else np.zeros((0, 3))
-        gt_map = _gt_mask_map(Path(seq_path))
+        gt_map = read_mask_id_map(seq.root)
         writer.write_scene(summaries, num_frames=len(cameras), camera_path=camera_path, gt_map=gt_map)
         wall = time.perf_counter() - t_start
         nf = max(len(cameras), 1)
@@ -182,15 +182,6 @@ def run_sequence(
     finally:
         writer.close()
     return summary
-
-
-def _gt_mask_map(seq_root: Path) -> dict[int, int] | None:
-    import json
-
-    p = seq_root / "gt" / "mask_id_map.json"
-    if p.is_file():
-        return {int(k): int(v) for k, v in json.loads(p.read_text()).items()}
-    return None
 
 
 def _rederive(out: Path, final):

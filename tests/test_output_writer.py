@@ -127,7 +127,7 @@ def test_gt_id_identity_and_predicted_masks(tmp_path):
     w.write_scene([summary(1, [0, 0, 0], {12: 3})], 0, np.zeros((0, 3)), None)
     assert read_scene(tmp_path / "r")["objects"][0]["gt_id"] == 12  # no map: mask id = GT id
     w.write_scene([summary(1, [0, 0, 0], {12: 3})], 0, np.zeros((0, 3)), {5: 6})
-    assert read_scene(tmp_path / "r")["objects"][0]["gt_id"] is None  # not in the map
+    assert read_scene(tmp_path / "r")["objects"][0]["gt_id"] == 12  # not in the map: itself (eval's rule)
     cfg.pipeline.mask_dir = "masks_pred"
     w2 = RunWriter(tmp_path / "r2", cfg, "s", "online", "egotrack3d")
     w2.write_scene([summary(1, [0, 0, 0], {12: 3})], 0, np.zeros((0, 3)), None)

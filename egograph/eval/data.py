@@ -19,6 +19,7 @@ import numpy as np
 from egograph.errors import InputError
 from egograph.geometry import matrix_to_quat_wxyz, quat_wxyz_to_matrix
 from egograph.io.sequence import GroundTruth
+from egograph.io.sequence import read_mask_id_map as load_mask_id_map  # the format's one reader
 from egograph.types import OrientedBox
 
 NO_ID = -1  # "no mask id" / "no GT counterpart" in integer id arrays
@@ -233,20 +234,6 @@ def gt_arrays(gt: GroundTruth, path: str | Path = "gt/boxes.jsonl") -> GTArrays:
             vis[t, cols] = np.fromiter(f.visible.values(), dtype=np.int64, count=len(f.visible))
         prev = f.boxes
     return GTArrays(ids=ids, centers=centers, quat_wxyz=quats, extents=extents, visible_px=vis)
-
-
-def load_mask_id_map(path: str | Path) -> dict[int, int] | None:
-    """``gt/mask_id_map.json`` (``{"<mask id>": gt_id}``) — ``path`` is the
-    file or the sequence folder — or None when the sequence has none."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "gt" / "mask_id_map.json"
-    if not path.is_file():
-        return None
-    try:
-        return {int(k): int(v) for k, v in json.loads(path.read_text()).items()}
-    except (ValueError, TypeError, AttributeError) as e:
-        raise InputError(f"bad mask id map, expected {{\"<mask id>\": gt_id}} ({e})", path) from None
 
 
 def gt_columns(mask_ids: np.ndarray, gt_ids: np.ndarray, mask_id_map: dict[int, int] | None = None) -> np.ndarray:

@@ -290,6 +290,34 @@ def box_from_json(d: dict) -> tuple[int, OrientedBox]:
     return int(d["id"]), OrientedBox.from_pose(T, np.array(d["extent"], float))
 
 
+# --------------------------------------------------------------------------- mask id -> GT id
+
+
+def read_mask_id_map(path: str | Path) -> dict[int, int] | None:
+    """``gt/mask_id_map.json`` (``{"<mask id>": gt_id}``) — ``path`` is the
+    file or the sequence folder — or ``None`` when the sequence has none."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "gt" / "mask_id_map.json"
+    if not path.is_file():
+        return None
+    try:
+        return {int(k): int(v) for k, v in json.loads(path.read_text()).items()}
+    except (ValueError, TypeError, AttributeError) as e:
+        raise InputError(f'bad mask id map, expected {{"<mask id>": gt_id}} ({e})', path) from None
+
+
+def gt_id_of_mask(mask_id: int | None, mask_id_map: dict[int, int] | None) -> int | None:
+    """The GT instance an input mask id stands for: its entry in
+    ``gt/mask_id_map.json`` when it has one (split fragments, unstable
+    predicted ids), else the id itself (the map lists only ids that differ)."""
+    if mask_id is None:
+        return None
+    if mask_id_map is not None and int(mask_id) in mask_id_map:
+        return int(mask_id_map[int(mask_id)])
+    return int(mask_id)
+
+
 # --------------------------------------------------------------------------- ground truth
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from egograph.config import Config, dump_config
 from egograph.errors import InputError
 from egograph.geometry import matrix_to_quat_wxyz
+from egograph.io.sequence import gt_id_of_mask
 from egograph.observations import FrameResult, TrackState, TrackSummary
 from egograph.types import OrientedBox
 
@@ -113,28 +114,6 @@ def dominant_mask_id(counts: dict[int, int] | None) -> int | None:
     if not counts:
         return None
     return int(min(counts.items(), key=lambda kv: (-kv[1], int(kv[0])))[0])
-
-
-def gt_id_for(mask_id: int | None, gt_map: dict[int, int] | None) -> int | None:
-    """The GT instance a mask id stands for: through ``gt/mask_id_map.json``
-    when the sequence has one (unmapped ids: ``None``), else the id itself."""
-    if mask_id is None:
-        return None
-    if gt_map is None:
-        return int(mask_id)
-    v = gt_map.get(int(mask_id))
-    return None if v is None else int(v)
-
-
-def load_mask_id_map(seq_root: str | Path) -> dict[int, int] | None:
-    """``gt/mask_id_map.json`` of a sequence, or ``None`` when it has none."""
-    p = Path(seq_root) / "gt" / "mask_id_map.json"
-    if not p.is_file():
-        return None
-    try:
-        return {int(k): int(v) for k, v in json.loads(p.read_text()).items()}
-    except (ValueError, TypeError, AttributeError) as e:
-        raise InputError(f"bad mask id map ({e})", p) from None
 
 
 def _quats(rotations: list[np.ndarray]) -> np.ndarray:
@@ -228,7 +207,7 @@ def summary_to_json(s: TrackSummary, gt_map: dict[int, int] | None, gt_masks: bo
         ],
         "mask_id_counts": {str(int(k)): int(v) for k, v in sorted(s.mask_id_counts.items())},
         "mask_id": mask_id,
-        "gt_id": gt_id_for(mask_id, gt_map) if gt_masks else None,
+        "gt_id": gt_id_of_mask(mask_id, gt_map) if gt_masks else None,
     }
 
 
@@ -609,8 +588,6 @@ __all__ = [
     "atomic_write_text",
     "atomic_write_json",
     "dominant_mask_id",
-    "gt_id_for",
-    "load_mask_id_map",
     "frame_result_to_json",
     "summary_to_json",
     "id_color",
