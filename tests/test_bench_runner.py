@@ -106,11 +106,11 @@ def fakes(tmp_path, monkeypatch):
         name, mode, n = json.loads((Path(run) / "which.json").read_text())
         (Path(run) / "metrics.json").write_text(json.dumps(fake_metrics(name, mode, n - 1)))
 
-    def plot_curves(curves, path):
+    def plot_curves(curves, path, **kw):
         plots[Path(path).name] = curves
         Path(path).write_bytes(b"png")
 
-    def plot_thresholds(values, path):
+    def plot_thresholds(values, path, **kw):
         plots[Path(path).name] = values
         Path(path).write_bytes(b"png")
 

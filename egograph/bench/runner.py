@@ -534,12 +534,13 @@ class SuiteResult:
             curves = self.curves()
             if curves:
                 p = self.out / "pcl_time.png"
-                plot_curves(curves, p)
+                plot_curves(curves, p, xlabel="sequence progress (%)",
+                            title=f"PCL_0.3 over time, mean over {len(self.mean_sequences())} sequence(s)")
                 written.append(p)
             th = self.by_threshold()
             if th:
                 p = self.out / "pcl_threshold.png"
-                plot_thresholds(th, p)
+                plot_thresholds(th, p, title=f"PCL by radius, mean over {len(self.mean_sequences())} sequence(s)")
                 written.append(p)
             for seq in self.suite.sequences:
                 per = {}
@@ -550,7 +551,7 @@ class SuiteResult:
                 if per:
                     p = self.out / "per_sequence" / f"{seq.name}_pcl_time.png"
                     p.parent.mkdir(exist_ok=True)
-                    plot_curves(per, p)
+                    plot_curves(per, p, title=f"PCL_0.3 over time: {seq.name}")
                     written.append(p)
         self.written = written
         return written
