@@ -12,7 +12,7 @@ import pytest
 from io_fixtures import ADT, adt_converted, adt_memory  # noqa: F401  (fixtures)
 
 from egograph.errors import InputError
-from egograph.io.adt import AdtSequence, Rectification, aabb_to_box, rectify
+from egograph.io.adt import AdtSequence, Rectification, Rectifier, aabb_to_box, rectify
 from egograph.io.sequence import open_sequence
 from egograph.io.validate import validate_sequence
 
@@ -89,6 +89,22 @@ def test_rectification_maps_pixels_through_both_camera_models(adt_memory):
             idx = int(out[v, u])
             errs.append(np.hypot(idx % W - uv[0], idx // W - uv[1]))
     assert max(errs) <= 1.0, max(errs)  # nearest neighbour: at most half a pixel diagonal + rounding
+
+
+@pytest.mark.parametrize("upright", [True, False])
+def test_precomputed_map_equals_projectaria_resampling(adt_memory, upright):
+    seq, _ = adt_memory
+    rect = Rectification(width=96, height=96, focal=40.0, upright=upright)  # wide: corners leave the fisheye image
+    r = Rectifier(seq.src_calib, rect)
+    W, H = r.src_size
+    rng = np.random.default_rng(3)
+    labels = rng.integers(1, 2**62, (H, W), dtype=np.uint64)
+    out = r.nearest(labels)
+    np.testing.assert_array_equal(out, rectify(labels, seq.src_calib, rect, "label"))
+    assert 0 < np.mean(out == 0) < 0.5  # the invalid corners are background
+    rgb = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+    diff = np.abs(r.bilinear(rgb).astype(int) - rectify(rgb, seq.src_calib, rect, "rgb").astype(int))
+    assert diff.max() <= 1
 
 
 def test_pinhole_intrinsics_and_upright_rotation_are_as_documented(adt_memory):

@@ -52,6 +52,7 @@ __all__ = [
     "pinhole_calibration",
     "calibration_to_intrinsics",
     "rectify",
+    "Rectifier",
     "aabb_to_box",
     "AdtSequence",
     "ConvertReport",
@@ -189,6 +190,61 @@ def rectify(image: np.ndarray, src_calib, rect: Rectification, kind: str) -> np.
     return out
 
 
+class Rectifier:
+    """The fisheye -> pinhole pixel map of ``rect``, computed once, applied to
+    every frame (``rectify`` recomputes the projection for every image).
+
+    The map is projectaria_tools' own: ``distort_by_calibration`` applied
+    (bilinear) to images holding each fisheye pixel's column and row, which a
+    bilinear interpolation reproduces exactly. Nearest-neighbour resampling
+    through it equals ``rectify(..., "depth"/"label")`` bit for bit; RGB goes
+    through ``cv2.remap`` (bilinear), within 1 grey level of ``rectify``.
+    """
+
+    def __init__(self, src_calib, rect: Rectification):
+        from projectaria_tools.core import calibration
+        from projectaria_tools.core.image import InterpolationMethod
+
+        w, h = (int(v) for v in src_calib.get_image_size())
+        self.src_size = (w, h)
+        lin = calibration.get_linear_camera_calibration(
+            int(rect.width), int(rect.height), float(rect.focal), src_calib.get_label(), src_calib.get_transform_device_camera()
+        )
+        # +1 so that 0 (what the library writes where a ray leaves the fisheye image) means "invalid"
+        cols = np.broadcast_to(np.arange(1, w + 1, dtype=np.float32), (h, w))
+        rows = np.broadcast_to(np.arange(1, h + 1, dtype=np.float32)[:, None], (h, w))
+        maps = []
+        for ramp in (cols, rows):
+            m = np.asarray(calibration.distort_by_calibration(np.ascontiguousarray(ramp), lin, src_calib, InterpolationMethod.BILINEAR))
+            if rect.upright:
+                m = np.rot90(m, k=-1)
+            maps.append(np.ascontiguousarray(m, dtype=np.float32) - 1.0)
+        self.map_u, self.map_v = maps
+        self.valid = (self.map_u > -0.5) & (self.map_v > -0.5)
+        self._iu = np.clip(np.rint(self.map_u), 0, w - 1).astype(np.intp)
+        self._iv = np.clip(np.rint(self.map_v), 0, h - 1).astype(np.intp)
+
+    def _check(self, image: np.ndarray) -> None:
+        if image.shape[1::-1] != self.src_size:
+            raise ValueError(f"image is {image.shape[1]}x{image.shape[0]}, the calibration {self.src_size[0]}x{self.src_size[1]}")
+
+    def bilinear(self, image: np.ndarray) -> np.ndarray:
+        """RGB (or any uint8/float image): bilinear, 0 outside the fisheye image."""
+        import cv2
+
+        self._check(image)
+        out = cv2.remap(np.ascontiguousarray(image), self.map_u, self.map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        out[~self.valid] = 0
+        return out
+
+    def nearest(self, image: np.ndarray) -> np.ndarray:
+        """Depth or labels (any dtype, incl. uint64): nearest neighbour, 0 outside."""
+        self._check(image)
+        out = image[self._iv, self._iu]
+        out[~self.valid] = 0
+        return out
+
+
 def aabb_to_box(T_world_object: np.ndarray, aabb: np.ndarray) -> OrientedBox:
     """World :class:`OrientedBox` of an ADT box: ``aabb = [xmin, xmax, ymin,
     ymax, zmin, zmax]`` in the object frame, ``T_world_object`` its pose. The
@@ -274,6 +330,7 @@ class AdtSequence:
         if len(self.timestamps_ns) == 0:
             raise InputError(f"camera stream {stream_id} has no frames", self.src / "video.vrs")
         self.pinhole = pinhole_calibration(self.src_calib, self.rect)
+        self.rectifier = Rectifier(self.src_calib, self.rect)
         self.intrinsics = calibration_to_intrinsics(self.pinhole)
         self.T_device_camera = np.asarray(self.pinhole.get_transform_device_camera().to_matrix(), dtype=np.float64)
         self.gt_start_ns = int(dp.get_start_time_ns())
@@ -310,13 +367,15 @@ class AdtSequence:
     def remap_ids(self, seg: np.ndarray, index: int | None = None) -> np.ndarray:
         """uint64 ADT ids -> egograph ids 1..N (int32; 0 stays background).
         Ids missing from instances.json become 0 and are reported."""
-        flat = seg.reshape(-1)
-        uniq, inv = np.unique(flat, return_inverse=True)
-        pos = np.searchsorted(self._lut_keys, uniq)
-        pos_c = np.clip(pos, 0, max(len(self._lut_keys) - 1, 0))
-        known = (pos < len(self._lut_keys)) & (self._lut_keys[pos_c] == uniq) if len(self._lut_keys) else np.zeros(len(uniq), bool)
-        new = np.where(known, self._lut_vals[pos_c] if len(self._lut_vals) else 0, 0).astype(np.int32)
-        unknown = uniq[(~known) & (uniq != 0)]
+        seg = np.asarray(seg, dtype=np.uint64)
+        if len(self._lut_keys) == 0:
+            known = np.zeros(seg.shape, bool)
+            out = np.zeros(seg.shape, np.int32)
+        else:
+            pos = np.minimum(np.searchsorted(self._lut_keys, seg), len(self._lut_keys) - 1)
+            known = self._lut_keys[pos] == seg
+            out = np.where(known, self._lut_vals[pos], 0).astype(np.int32)
+        unknown = np.unique(seg[~known & (seg != 0)])
         if len(unknown):
             self._note(
                 index,
@@ -324,7 +383,7 @@ class AdtSequence:
                 f"{self.src / 'segmentations.vrs'}, frame {index}: {len(unknown)} instance id(s) not in instances.json "
                 f"set to background (e.g. {int(unknown[0])})",
             )
-        return new[inv].reshape(seg.shape)
+        return out
 
     def _gt_time(self, index: int, t_ns: int) -> tuple[int, bool]:
         tq = min(max(t_ns, self.gt_start_ns), self.gt_end_ns)
@@ -385,9 +444,9 @@ class AdtSequence:
         rgb_raw = np.asarray(img.data().to_numpy_array())
         if rgb_raw.ndim == 2:
             rgb_raw = np.repeat(rgb_raw[..., None], 3, axis=2)
-        rgb = rectify(rgb_raw, self.src_calib, self.rect, "rgb").astype(np.uint8)
-        depth_mm = rectify(np.asarray(dep.data().to_numpy_array(), dtype=np.uint16), self.src_calib, self.rect, "depth")
-        seg_adt = rectify(np.asarray(seg.data().to_numpy_array(), dtype=np.uint64), self.src_calib, self.rect, "label")
+        rgb = self.rectifier.bilinear(rgb_raw.astype(np.uint8, copy=False))
+        depth_mm = self.rectifier.nearest(np.asarray(dep.data().to_numpy_array(), dtype=np.uint16))
+        seg_adt = self.rectifier.nearest(np.asarray(seg.data().to_numpy_array(), dtype=np.uint64))
         mask = self.remap_ids(seg_adt, index)
         depth = depth_mm.astype(np.float32) / np.float32(1000.0)
 
