@@ -12,8 +12,9 @@ command).
 Rectification (``docs/conventions.md``): the Fisheye624 RGB camera
 (1408x1408, f ~ 611 px) is resampled to a *linear* (pinhole) camera that shares
 its optical centre and axes (``calibration.get_linear_camera_calibration`` +
-``calibration.distort_by_calibration``): bilinear for RGB, nearest neighbour
-for depth and instance ids (no mixed depths or ids across object borders). The
+``calibration.distort_by_calibration``, whose pixel map :class:`Rectifier`
+computes once per sequence): bilinear for RGB, nearest neighbour for depth and
+instance ids (no mixed depths or ids across object borders). The
 default pinhole is 512x512 with f = 280 px (85 deg horizontal field of view; its
 corners map to radius ~656 px of the fisheye, inside its 707 px valid circle).
 With ``upright`` (default) the rectified image is then rotated 90 deg clockwise
