@@ -56,7 +56,7 @@ class MotionConfig:
     min_valid_steps: int = 3  # a point needs this many valid displacements in the window
     seed_depth_margin_m: float = 0.25  # track points up to max_point_depth_m + this (they may come closer)
     depth_edge_threshold_m: float = 0.05  # tracked points on depth discontinuities get no 3D position
-    max_step_m: float = 0.15  # a per-frame 3D step longer than this is a tracking slip (invalid)
+    max_step_m: float = 0.3  # a per-frame 3D step longer than this is a tracking slip (invalid)
 
 
 @dataclass
