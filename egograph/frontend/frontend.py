@@ -137,35 +137,53 @@ class FrontEnd:
             det.direction_score = s.d_norm
             det.moving = s.moving
 
-    def process(self, frames: Iterable[Frame]) -> Iterator[tuple[Frame, list[Detection]]]:
-        """Yield ``(frame, detections)`` for every input frame, in order."""
-        pending: deque[tuple[Frame, list[Detection], dict[str, float]]] = deque()
+    def reset(self) -> None:
+        """Forget every buffered frame (the start of a new sequence)."""
+        self._pending: deque[tuple[Frame, list[Detection], dict[str, float]]] = deque()
         if self.motion is not None:
             self.motion.reset()
 
-        def emit(entry):
-            frame, dets, timings = entry
-            timings["total"] = sum(timings.get(s, 0.0) for s in STAGES)
-            self.last_timings_ms = timings
-            return frame, dets
+    def _emit(self, entry) -> tuple[Frame, list[Detection]]:
+        frame, dets, timings = entry
+        timings["total"] = sum(timings.get(s, 0.0) for s in STAGES)
+        self.last_timings_ms = timings
+        return frame, dets
 
-        for frame in frames:
-            dets, timings, edges = self.detect(frame)
-            if self.motion is None:
-                timings["motion"] = 0.0
-                yield emit((frame, dets, timings))
-                continue
-            t0 = time.perf_counter()
-            ready = self.motion.push(frame, edges)
-            timings["motion"] = (time.perf_counter() - t0) * 1e3
-            pending.append((frame, dets, timings))
-            for scored_frame, scores in ready:
-                yield from self._release(pending, scored_frame, scores, emit)
+    def push(self, frame: Frame) -> Iterator[tuple[Frame, list[Detection]]]:
+        """Add the next input frame; yield the ``(frame, detections)`` that are
+        ready (the frame itself, or with a look-ahead window an older one).
+        Between calls every buffered frame lives on the instance, so a front
+        end can be checkpointed (pickled) between two pushes."""
+        if not hasattr(self, "_pending"):
+            self.reset()
+        dets, timings, edges = self.detect(frame)
+        if self.motion is None:
+            timings["motion"] = 0.0
+            yield self._emit((frame, dets, timings))
+            return
+        t0 = time.perf_counter()
+        ready = self.motion.push(frame, edges)
+        timings["motion"] = (time.perf_counter() - t0) * 1e3
+        self._pending.append((frame, dets, timings))
+        for scored_frame, scores in ready:
+            yield from self._release(self._pending, scored_frame, scores, self._emit)
+
+    def finish(self) -> Iterator[tuple[Frame, list[Detection]]]:
+        """The end of the input: yield every frame still buffered."""
+        if not hasattr(self, "_pending"):
+            self.reset()
         if self.motion is not None:
             for scored_frame, scores in self.motion.flush():
-                yield from self._release(pending, scored_frame, scores, emit)
-            while pending:  # cannot happen unless a detector drops a frame; never lose output
-                yield emit(pending.popleft())
+                yield from self._release(self._pending, scored_frame, scores, self._emit)
+        while self._pending:  # cannot happen unless a detector drops a frame; never lose output
+            yield self._emit(self._pending.popleft())
+
+    def process(self, frames: Iterable[Frame]) -> Iterator[tuple[Frame, list[Detection]]]:
+        """Yield ``(frame, detections)`` for every input frame, in order."""
+        self.reset()
+        for frame in frames:
+            yield from self.push(frame)
+        yield from self.finish()
 
     def _release(self, pending, scored_frame: Frame, scores, emit):
         while pending and pending[0][0].index <= scored_frame.index:
