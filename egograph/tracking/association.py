@@ -27,7 +27,7 @@ the lowest total cost.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -101,10 +101,14 @@ class ObjectSet:
     clouds: list[SampledCloud]
     embeddings: np.ndarray  # (N, D); rows without an embedding are zero
     has_embedding: np.ndarray  # (N,) bool
-    cloud_centroids: np.ndarray = field(init=False)
-    cloud_radii: np.ndarray = field(init=False)
+    # a ball (centre, radius) around each cloud's sample, for the Chamfer lower bound;
+    # computed from the samples when not given (any ball that holds the sample will do)
+    cloud_centroids: np.ndarray | None = None
+    cloud_radii: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.cloud_centroids is not None and self.cloud_radii is not None:
+            return
         n = len(self.clouds)
         self.cloud_centroids = np.zeros((n, 3))
         self.cloud_radii = np.zeros(n)
@@ -126,10 +130,12 @@ class ObjectSet:
         boxes: Sequence[OrientedBox],
         clouds: Sequence[SampledCloud],
         embeddings: Sequence[np.ndarray | None],
+        cloud_centroids: np.ndarray | None = None,
+        cloud_radii: np.ndarray | None = None,
     ) -> "ObjectSet":
         c, R, e = box_arrays(boxes)
         E, has = pack_embeddings(embeddings)
-        return ObjectSet(c, R, e, list(clouds), E, has)
+        return ObjectSet(c, R, e, list(clouds), E, has, cloud_centroids, cloud_radii)
 
 
 @dataclass

@@ -68,6 +68,7 @@ class Track:
         self.merges: list[Merge] = []
         self.moving_frames: list[int] = []  # frames of moving detections, increasing
         self.estimate: ObjectEstimate | None = None
+        self._estimate_box: OrientedBox | None = None
         self._estimate_stamp = -1
         self._pca_stamp = int(frame_index)
         self.R_ref: np.ndarray = gravity_aligned_canonical(detection.box).rotation
@@ -97,7 +98,12 @@ class Track:
 
     @property
     def box(self) -> OrientedBox:
-        return self.estimate.box if self.has_fresh_estimate else self.pca_box  # type: ignore[union-attr]
+        return self._estimate_box if self.has_fresh_estimate else self.pca_box  # type: ignore[return-value]
+
+    @property
+    def bounding_radius(self) -> float:
+        """Half the diagonal of :attr:`box`."""
+        return float(np.linalg.norm(self.box.extent)) / 2.0
 
     @property
     def covariance(self) -> np.ndarray | None:
@@ -168,6 +174,7 @@ class Track:
     def apply_estimate(self, est: ObjectEstimate, stamp: int) -> None:
         """Adopt the back end's estimate as the track's box (until the next point update)."""
         self.estimate = est
+        self._estimate_box = est.box
         self._estimate_stamp = int(stamp)
         self.R_ref = np.asarray(est.T_world_object, dtype=np.float64)[:3, :3].copy()
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from egograph.config import Config
 from egograph.errors import InputError
@@ -34,7 +33,7 @@ from egograph.observations import (
     TrackState,
     TrackSummary,
 )
-from egograph.tracking.association import AssociationResult, ObjectSet, associate
+from egograph.tracking.association import AssociationResult, ObjectSet, associate, candidate_pairs
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.merging import merge_tracks
 from egograph.tracking.track import Track
@@ -101,6 +100,8 @@ class Tracker:
     """
 
     name = "egotrack3d"
+    #: the clock of ``FrameResult.timings_ms`` (benchmarks on a shared machine may use ``time.process_time``)
+    clock = staticmethod(time.perf_counter)
 
     def __init__(self, cfg: Config):
         self.cfg = cfg
@@ -140,17 +141,36 @@ class Tracker:
         track.absorb(det, frame_index, self.cfg.appearance.alpha, self._hold)
 
     def _associate(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
-        n = self.cfg.association.chamfer_samples
-        tsets = ObjectSet.build(
-            [self.tracks[i].box for i in ids],
-            [self.tracks[i].cloud(n) for i in ids],
-            [self.tracks[i].embedding for i in ids],
-        )
+        """Eq. 4 association. The centre gate runs over every track (a
+        ``cKDTree``); only the tracks it lets through are packed for costing."""
+        ac = self.cfg.association
+        n = ac.chamfer_samples
         dsets = ObjectSet.build(
             [d.box for d in dets], [SampledCloud(d.points, n) for d in dets], [d.embedding for d in dets]
         )
-        tree = cKDTree(tsets.centers) if len(ids) else None
-        return associate(tsets, dsets, self.cfg.association, tree)
+        nt, nd = len(ids), len(dets)
+        nothing = AssociationResult(np.zeros((0, 2), dtype=np.intp), np.zeros(0), np.arange(nt), np.arange(nd))
+        if nt == 0 or nd == 0:
+            return nothing
+        tracks = [self.tracks[i] for i in ids]
+        centers = np.array([t.box.center for t in tracks])
+        radii = np.array([t.bounding_radius for t in tracks])
+        pairs = candidate_pairs(centers, radii, dsets.centers, dsets.radii, ac.gate_center_m)
+        sub = np.unique(pairs[:, 0])
+        if len(sub) == 0:
+            return nothing
+        st = [tracks[k] for k in sub]
+        tsets = ObjectSet.build(
+            [t.box for t in st], [t.cloud(n) for t in st], [t.embedding for t in st],
+            cloud_centroids=np.array([t.centroid for t in st]), cloud_radii=np.array([t.radius for t in st]),
+        )
+        r = associate(tsets, dsets, ac)
+        matches = r.matches.copy()
+        matches[:, 0] = sub[matches[:, 0]]
+        return AssociationResult(
+            matches, r.match_costs, np.setdiff1d(np.arange(nt), matches[:, 0]), r.unmatched_detections,
+            r.num_candidates, r.num_costed,
+        )
 
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
         tc = self.cfg.tracker
@@ -206,10 +226,10 @@ class Tracker:
         dets = sorted(detections, key=_detection_key)
         timings: dict[str, float] = {}
 
-        t0 = time.perf_counter()
+        t0 = self.clock()
         ids = sorted(self.tracks)
         assoc = self._associate(ids, dets)
-        t1 = time.perf_counter()
+        t1 = self.clock()
         timings["association"] = (t1 - t0) * 1e3
 
         observations: list[Observation] = []
@@ -225,7 +245,7 @@ class Tracker:
             self.tracks[track.track_id] = track
             observations.append(self._observation(track, dets[dj], frame, first=True))
             dirty.add(track.track_id)
-        t2 = time.perf_counter()
+        t2 = self.clock()
         timings["update"] = (t2 - t1) * 1e3
 
         merges: list[Merge] = []
@@ -236,7 +256,7 @@ class Tracker:
             self.merges.extend(merges)
             if merges:
                 observations = self._remap_observations(observations, frame)
-        timings["merging"] = (time.perf_counter() - t2) * 1e3
+        timings["merging"] = (self.clock() - t2) * 1e3
 
         self._steps += 1
         self._last_frame = fi
