@@ -177,7 +177,7 @@ def test_instance_ids_are_remapped_and_kept(adt_converted, adt_memory):
     for f, g in frames:
         ids, counts = np.unique(f.mask[f.mask > 0], return_counts=True)
         assert dict(zip(ids.tolist(), counts.tolist())) == g.visible
-    assert validate_sequence(root) == []
+    assert validate_sequence(root, strict_visible=True) == []  # visible = counts of the clean masks
 
 
 def test_moving_objects_move_and_static_boxes_are_written_once(adt_converted):

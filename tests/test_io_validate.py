@@ -104,9 +104,11 @@ def test_mask_id_not_in_instances_and_visible_mismatch(tiny):
     m = tiny_mask(1)
     m[0, 2] = 7  # one of instance 1's 48 pixels
     cv2.imwrite(str(tiny / "masks" / "000001.png"), m)
-    problems = validate_sequence(tiny)
+    unknown = f"{tiny / 'masks' / '000001.png'}, frame 1: 1 mask id(s) not in gt/instances.json (nor gt/mask_id_map.json): [7]"
+    assert validate_sequence(tiny) == [unknown]
+    problems = validate_sequence(tiny, strict_visible=True)
     assert len(problems) == 2
-    assert problems[0] == f"{tiny / 'masks' / '000001.png'}, frame 1: 1 mask id(s) not in gt/instances.json: [7]"
+    assert problems[0] == unknown
     assert problems[1] == (
         f"{tiny / 'masks' / '000001.png'}, frame 1: pixel counts of 2 id(s) differ from gt/boxes.jsonl "
         "'visible' (e.g. id 1: mask 47, boxes.jsonl 48)"
@@ -132,14 +134,29 @@ def test_every_problem_is_listed_at_once(tiny):
         ("points/000001.npy", 1, "sparse points must be a numeric (N, 3) array"),
         ("rgb/000009.png", 9, "file beyond the last frame"),
         ("gt/instances.json", None, "entry 1: duplicate id 1"),
-        ("masks/000000.png", 0, "mask id(s) not in gt/instances.json: [2]"),
+        ("masks/000000.png", 0, "mask id(s) not in gt/instances.json (nor gt/mask_id_map.json): [2]"),
     ]
     for name, frame, text in expected:
         where = f"{tiny / name}" + (f", frame {frame}" if frame is not None else "")
         assert any(p.startswith(where + ":") and text in p for p in problems), (name, problems)
     # instance 2 is unknown in every frame's mask: 3 lines; box id 2 in boxes.jsonl frame 0 (written once)
-    assert sum("not in gt/instances.json: [2]" in p for p in problems) == TINY_N
+    assert sum("(nor gt/mask_id_map.json): [2]" in p for p in problems) == TINY_N
     assert any("boxes.jsonl, frame 0" in p and "box id 2 is not in gt/instances.json" in p for p in problems)
+
+
+def test_mask_id_map_makes_fragment_ids_known(tiny):
+    m = tiny_mask(0)
+    m[4:7, 8:9] = 1001  # a fragment of instance 2 with a fresh id
+    cv2.imwrite(str(tiny / "masks" / "000000.png"), m)
+    (tiny / "gt" / "mask_id_map.json").write_text(json.dumps({"1001": 2}))
+    assert validate_sequence(tiny) == []
+    (tiny / "gt" / "mask_id_map.json").write_text(json.dumps({"1001": 9}))
+    assert validate_sequence(tiny) == [
+        f"{tiny / 'gt' / 'mask_id_map.json'}: maps mask ids to 1 id(s) not in gt/instances.json: [9]"
+    ]
+    (tiny / "gt" / "mask_id_map.json").write_text("[1, 2]")
+    problems = validate_sequence(tiny)
+    assert problems[0].startswith(f"{tiny / 'gt' / 'mask_id_map.json'}: bad mask id map")
 
 
 def test_meta_and_intrinsics_problems(tiny):

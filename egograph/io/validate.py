@@ -13,8 +13,11 @@ increasing timestamps; count = ``num_frames``), every frame's ``rgb/``,
 ``depth/``, ``masks/``, ``masks_pred/``, ``hands/``, ``points/`` file (present,
 decodable, dtype, size), files beyond the last frame, and ``gt/``
 (``instances.json``, ``interactions.json``, ``boxes.jsonl`` line by line,
-``poses.txt``), including that mask ids exist in ``gt/instances.json`` and that
-``visible`` counts match the clean masks.
+``poses.txt``, ``mask_id_map.json``), including that every ``masks/`` id is a
+GT instance (directly or through ``gt/mask_id_map.json``). With
+``strict_visible`` the ``visible`` counts of ``boxes.jsonl`` must equal the
+pixel counts of ``masks/`` (true when ``masks/`` is the clean segmentation, as
+for converted ADT; synthetic sequences with mask noise count the clean render).
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from egograph.io.sequence import (
     read_hand_file,
     read_mask_file,
     read_points_file,
+    read_mask_id_map,
     read_rgb_file,
     scan_poses_file,
 )
@@ -308,6 +312,7 @@ def _check_frame(
     size: tuple[int, int] | None,
     folders: list[str],
     ids: set[int] | None,
+    id_map: dict[int, int] | None,
     visible: dict[int, int] | None,
     problems: _Problems,
 ) -> None:
@@ -327,10 +332,10 @@ def _check_frame(
                     problems.add("mask has negative ids", p, i)
                 present, counts = np.unique(mask[mask > 0], return_counts=True)
                 if folder == "masks" and ids is not None:
-                    unknown = [int(x) for x in present if int(x) not in ids]
+                    unknown = [int(x) for x in present if int(x) not in ids and int(x) not in (id_map or {})]
                     if unknown:
                         problems.add(
-                            f"{len(unknown)} mask id(s) not in gt/instances.json: {unknown[:10]}"
+                            f"{len(unknown)} mask id(s) not in gt/instances.json (nor gt/mask_id_map.json): {unknown[:10]}"
                             + (" ..." if len(unknown) > 10 else ""),
                             p,
                             i,
@@ -359,9 +364,10 @@ def _check_frame(
 # --------------------------------------------------------------------------- entry point
 
 
-def validate_sequence(path: str | Path, progress: bool = False) -> list[str]:
+def validate_sequence(path: str | Path, progress: bool = False, strict_visible: bool = False) -> list[str]:
     """Every problem of the sequence folder ``path``, one line each (file and
-    frame named); an empty list means the folder is valid."""
+    frame named); an empty list means the folder is valid. ``strict_visible``:
+    also require ``boxes.jsonl``'s ``visible`` counts to equal ``masks/``."""
     root = Path(path)
     problems = _Problems()
     if not root.is_dir():
@@ -381,9 +387,18 @@ def validate_sequence(path: str | Path, progress: bool = False) -> list[str]:
 
     gt = root / "gt"
     ids: set[int] | None = None
+    id_map: dict[int, int] | None = None
     visible: dict[int, dict[int, int]] = {}
     if gt.is_dir():
         ids = _check_instances(gt, problems)
+        try:
+            id_map = read_mask_id_map(gt / "mask_id_map.json")
+        except InputError as e:
+            problems.add_error(e)
+        if id_map and ids is not None:
+            bad = sorted({v for v in id_map.values() if v not in ids})
+            if bad:
+                problems.add(f"maps mask ids to {len(bad)} id(s) not in gt/instances.json: {bad[:10]}", gt / "mask_id_map.json")
         _check_interactions(gt, problems, ids, n)
         visible = _check_boxes(gt, problems, ids, stamps, n)
         gt_stamps = _check_poses(gt / "poses.txt", problems, required=False)
@@ -408,5 +423,5 @@ def validate_sequence(path: str | Path, progress: bool = False) -> list[str]:
 
         frames = tqdm(frames, desc="validate", unit="frame", file=sys.stderr)
     for i in frames:
-        _check_frame(root, i, size, folders, ids, visible.get(i) if visible else None, problems)
+        _check_frame(root, i, size, folders, ids, id_map, visible.get(i) if strict_visible else None, problems)
     return problems.lines
