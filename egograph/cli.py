@@ -248,6 +248,11 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"egograph {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # e.g. `egograph eval ... | head`: the reader left, nothing to report
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except KeyboardInterrupt:
         print(f"egograph {args.command}: interrupted", file=sys.stderr)
         return 130
