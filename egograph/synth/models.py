@@ -14,8 +14,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from egograph.synth.shapes import (
-    PATTERN_FABRIC,
-    PATTERN_WOOD,
     Mesh,
     box,
     concat,
@@ -23,6 +21,7 @@ from egograph.synth.shapes import (
     ellipsoid,
     lathe,
     torus,
+    wood_slab,
 )
 
 
@@ -179,7 +178,7 @@ def table(rng, low: bool = False):
     w, d = rng.uniform(0.9, 1.6), rng.uniform(0.6, 0.9)
     h = rng.uniform(0.42, 0.48) if low else rng.uniform(0.72, 0.77)
     wood = WOODS[rng.integers(len(WOODS))]
-    top = box((w, d, 0.04), center=(0, 0, h - 0.02), color=wood, pattern=PATTERN_WOOD)
+    top = wood_slab((w, d, 0.04), center=(0, 0, h - 0.02), color=wood)
     m = Model("coffee_table" if low else "table", concat([top] + _legs(w, d, h - 0.04, 0.025, wood * 0.8)), False)
     return Furniture(m, np.array([w, d]), [(h, np.array([w - 0.08, d - 0.08]), 1.0)])
 
@@ -189,7 +188,7 @@ def counter(rng, length: float | None = None):
     d, h = 0.62, 0.9
     body_c = PALETTE[rng.integers(len(PALETTE))] * 0.5 + 0.45
     body = box((w, d - 0.03, h - 0.04), center=(0, -0.015, (h - 0.04) / 2), color=body_c)
-    top = box((w, d, 0.04), center=(0, 0, h - 0.02), color=(0.35, 0.34, 0.33), pattern=PATTERN_WOOD)
+    top = wood_slab((w, d, 0.04), center=(0, 0, h - 0.02), color=(0.35, 0.34, 0.33))
     m = Model("counter", concat([body, top]), False)
     return Furniture(m, np.array([w, d]), [(h, np.array([w - 0.06, d - 0.1]), 1.0)])
 
@@ -201,11 +200,11 @@ def shelf(rng):
     levels = np.linspace(0.35, h - 0.3, n)
     parts = [box((0.025, d, h), center=(sx * (w / 2 - 0.0125), 0, h / 2), color=wood * 0.85) for sx in (-1, 1)]
     parts.append(box((w, 0.015, h), center=(0, -d / 2 + 0.0075, h / 2), color=wood * 0.7))
-    parts.append(box((w, d, 0.025), center=(0, 0, h - 0.0125), color=wood, pattern=PATTERN_WOOD))
+    parts.append(wood_slab((w, d, 0.025), center=(0, 0, h - 0.0125), color=wood))
     surfaces = []
     gaps = np.diff(np.concatenate([levels, [h]]))
     for z, gap in zip(levels, gaps):
-        parts.append(box((w - 0.05, d - 0.015, 0.025), center=(0, 0.0075, z - 0.0125), color=wood, pattern=PATTERN_WOOD))
+        parts.append(wood_slab((w - 0.05, d - 0.015, 0.025), center=(0, 0.0075, z - 0.0125), color=wood))
         surfaces.append((float(z), np.array([w - 0.1, d - 0.08]), float(gap - 0.05)))
     surfaces.append((h, np.array([w - 0.06, d - 0.06]), 0.4))
     return Furniture(Model("shelf", concat(parts), False), np.array([w, d]), surfaces)
@@ -224,10 +223,10 @@ def sofa(rng):
     w, d = rng.uniform(1.7, 2.2), 0.88
     c = FABRICS[rng.integers(len(FABRICS))]
     parts = [
-        box((w, d, 0.42), center=(0, 0, 0.21), color=c, pattern=PATTERN_FABRIC),
-        box((w, 0.2, 0.45), center=(0, -d / 2 + 0.1, 0.42 + 0.225), color=c * 0.9, pattern=PATTERN_FABRIC),
-        box((0.18, d, 0.22), center=(-w / 2 + 0.09, 0, 0.53), color=c * 0.85, pattern=PATTERN_FABRIC),
-        box((0.18, d, 0.22), center=(w / 2 - 0.09, 0, 0.53), color=c * 0.85, pattern=PATTERN_FABRIC),
+        box((w, d, 0.42), center=(0, 0, 0.21), color=c),
+        box((w, 0.2, 0.45), center=(0, -d / 2 + 0.1, 0.42 + 0.225), color=c * 0.9),
+        box((0.18, d, 0.22), center=(-w / 2 + 0.09, 0, 0.53), color=c * 0.85),
+        box((0.18, d, 0.22), center=(w / 2 - 0.09, 0, 0.53), color=c * 0.85),
     ]
     return Furniture(Model("sofa", concat(parts), False), np.array([w, d]), [])
 
@@ -235,7 +234,7 @@ def sofa(rng):
 def sideboard(rng):
     w, d, h = rng.uniform(0.9, 1.4), 0.45, rng.uniform(0.75, 0.85)
     wood = WOODS[rng.integers(len(WOODS))]
-    parts = [box((w, d, h - 0.1), center=(0, 0, 0.1 + (h - 0.1) / 2), color=wood, pattern=PATTERN_WOOD)]
+    parts = [wood_slab((w, d, h - 0.1), center=(0, 0, 0.1 + (h - 0.1) / 2), color=wood)]
     parts += _legs(w, d, 0.1, 0.02, wood * 0.6, inset=0.06)
     return Furniture(Model("sideboard", concat(parts), False), np.array([w, d]), [(h, np.array([w - 0.06, d - 0.06]), 1.0)])
 

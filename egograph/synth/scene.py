@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from egograph.synth.models import FURNITURE, SMALL_OBJECTS, SMALL_WEIGHTS, Furniture, Model
-from egograph.synth.shapes import PATTERN_PLASTER, PATTERN_TILES, Mesh, box, concat
+from egograph.synth.shapes import Mesh, box, concat, tiled_floor
 
 WALL_HEIGHT = 2.6
 WALL_THICKNESS = 0.1
@@ -105,15 +105,15 @@ def _walls(xs: np.ndarray, ys: np.ndarray, doors_v: dict, doors_h: dict) -> list
             L = s1 - s0 + (t if door is None else 0.0)
             c = (s0 + s1) / 2
             if along_x:
-                parts.append(box((L, t, H), (c, fixed, H / 2), color, PATTERN_PLASTER))
+                parts.append(box((L, t, H), (c, fixed, H / 2), color))
             else:
-                parts.append(box((t, L, H), (fixed, c, H / 2), color, PATTERN_PLASTER))
+                parts.append(box((t, L, H), (fixed, c, H / 2), color))
         if door is not None:
             lh = H - DOOR_HEIGHT
             if along_x:
-                parts.append(box((DOOR_WIDTH, t, lh), (door, fixed, DOOR_HEIGHT + lh / 2), color, PATTERN_PLASTER))
+                parts.append(box((DOOR_WIDTH, t, lh), (door, fixed, DOOR_HEIGHT + lh / 2), color))
             else:
-                parts.append(box((t, DOOR_WIDTH, lh), (fixed, door, DOOR_HEIGHT + lh / 2), color, PATTERN_PLASTER))
+                parts.append(box((t, DOOR_WIDTH, lh), (fixed, door, DOOR_HEIGHT + lh / 2), color))
 
     for i, x in enumerate(xs):
         for j in range(len(ys) - 1):
@@ -171,7 +171,7 @@ def build_layout(spec: LayoutSpec, rng: np.random.Generator) -> Layout:
     for k, r in enumerate(rooms):
         c = (r.lo + r.hi) / 2
         e = r.hi - r.lo + WALL_THICKNESS
-        bg.append(box((e[0], e[1], 0.02), (c[0], c[1], -0.01), floor_cols[k % len(floor_cols)], PATTERN_TILES))
+        bg.append(tiled_floor(c - e / 2, c + e / 2, floor_cols[k % len(floor_cols)]))
     W, D = xs[-1], ys[-1]
     bg.append(box((W + 0.2, D + 0.2, 0.02), (W / 2, D / 2, WALL_HEIGHT + 0.01), (0.93, 0.93, 0.92)))
     bg += _walls(xs, ys, doors_v, doors_h)

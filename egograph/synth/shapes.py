@@ -1,7 +1,9 @@
 """Triangle meshes for the synthetic scenes, built from primitives.
 
 Every shape is a :class:`Mesh`: vertices (V, 3), triangles (T, 3) and one
-linear-RGB albedo and one procedural-pattern id per triangle. Object models
+RGB albedo per triangle. Textures are geometry (floor tiles are quads of
+alternating tone, wood is strips), so rendering needs no per-pixel texture
+work and textures stay put on moving objects. Object models
 are expressed in their own frame with the origin at the centre of the base
 (the face that rests on a surface) and z up, so that placing an object is a
 pose whose translation is the contact point.
@@ -14,20 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-# procedural patterns, applied in world space by the renderer
-PATTERN_NONE = 0
-PATTERN_TILES = 1
-PATTERN_WOOD = 2
-PATTERN_PLASTER = 3
-PATTERN_FABRIC = 4
-
-
 @dataclass
 class Mesh:
     vertices: np.ndarray  # (V, 3) float64
     triangles: np.ndarray  # (T, 3) int32
     colors: np.ndarray  # (T, 3) float32 in [0, 1]
-    patterns: np.ndarray  # (T,) uint8
 
     @property
     def num_triangles(self) -> int:
@@ -35,7 +28,7 @@ class Mesh:
 
     def transformed(self, T: np.ndarray) -> "Mesh":
         v = self.vertices @ T[:3, :3].T + T[:3, 3]
-        return Mesh(v, self.triangles, self.colors, self.patterns)
+        return Mesh(v, self.triangles, self.colors)
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
         return self.vertices.min(axis=0), self.vertices.max(axis=0)
@@ -54,27 +47,55 @@ def concat(meshes: list[Mesh]) -> Mesh:
         np.concatenate([m.vertices for m in meshes]),
         np.concatenate([m.triangles + o for m, o in zip(meshes, offs)]).astype(np.int32),
         np.concatenate([m.colors for m in meshes]).astype(np.float32),
-        np.concatenate([m.patterns for m in meshes]).astype(np.uint8),
     )
 
 
-def _from_legacy(m: o3d.geometry.TriangleMesh, color, pattern: int = PATTERN_NONE) -> Mesh:
+def _from_legacy(m: o3d.geometry.TriangleMesh, color) -> Mesh:
     v = np.asarray(m.vertices, dtype=np.float64)
     t = np.asarray(m.triangles, dtype=np.int32)
     c = np.broadcast_to(np.asarray(color, np.float32), (len(t), 3)).copy()
-    return Mesh(v, t, c, np.full(len(t), pattern, np.uint8))
+    return Mesh(v, t, c)
 
 
-def box(extent, center=(0.0, 0.0, 0.0), color=(0.7, 0.7, 0.7), pattern: int = PATTERN_NONE) -> Mesh:
+def box(extent, center=(0.0, 0.0, 0.0), color=(0.7, 0.7, 0.7)) -> Mesh:
     """An axis-aligned box of full side lengths ``extent`` centred at ``center``."""
     e = np.asarray(extent, float)
     m = o3d.geometry.TriangleMesh.create_box(float(e[0]), float(e[1]), float(e[2]))
     m.translate(np.asarray(center, float) - e / 2.0)
-    return _from_legacy(m, color, pattern)
+    return _from_legacy(m, color)
+
+
+def wood_slab(extent, center=(0.0, 0.0, 0.0), color=(0.6, 0.4, 0.25), strips: int = 9) -> Mesh:
+    """A box made of ``strips`` planks along x with alternating tone (wood grain)."""
+    e = np.asarray(extent, float)
+    c = np.asarray(center, float)
+    w = e[1] / strips
+    tones = 1.0 + 0.07 * np.sin(np.arange(strips) * 2.4) * np.array([1, -1])[np.arange(strips) % 2]
+    return concat([box((e[0], w, e[2]), c + [0.0, -e[1] / 2 + (k + 0.5) * w, 0.0], np.clip(np.asarray(color) * t, 0, 1))
+                   for k, t in enumerate(tones)])
+
+
+def tiled_floor(lo, hi, color, tile: float = 0.5, z: float = 0.0) -> Mesh:
+    """Upward-facing quads of ``tile`` metres in alternating tones between
+    ``lo`` and ``hi`` (xy), at height z."""
+    nx = max(1, int(np.ceil((hi[0] - lo[0]) / tile)))
+    ny = max(1, int(np.ceil((hi[1] - lo[1]) / tile)))
+    gx = np.linspace(lo[0], hi[0], nx + 1)
+    gy = np.linspace(lo[1], hi[1], ny + 1)
+    X, Y = np.meshgrid(gx, gy)
+    v = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], 1)
+    i, j = np.meshgrid(np.arange(ny), np.arange(nx), indexing="ij")
+    a = (i * (nx + 1) + j).ravel()
+    b, c, d = a + 1, a + nx + 2, a + nx + 1
+    tris = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)]).astype(np.int32)
+    parity = ((i + j) % 2).ravel()
+    tone = np.where(parity == 1, 0.92, 1.04)
+    col = np.clip(np.asarray(color, np.float32)[None] * tone[:, None], 0, 1).astype(np.float32)
+    return Mesh(v, tris, np.concatenate([col, col]))
 
 
 def cylinder(radius: float, height: float, base=(0.0, 0.0, 0.0), color=(0.7, 0.7, 0.7),
-             resolution: int = 16, axis: str = "z", pattern: int = PATTERN_NONE) -> Mesh:
+             resolution: int = 16, axis: str = "z") -> Mesh:
     """A closed cylinder along ``axis`` whose base centre is ``base``."""
     m = o3d.geometry.TriangleMesh.create_cylinder(radius, height, resolution, 1)
     m.translate((0.0, 0.0, height / 2.0))
@@ -83,7 +104,7 @@ def cylinder(radius: float, height: float, base=(0.0, 0.0, 0.0), color=(0.7, 0.7
              "y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], float)}[axis]
         m.rotate(R, center=(0.0, 0.0, 0.0))
     m.translate(np.asarray(base, float))
-    return _from_legacy(m, color, pattern)
+    return _from_legacy(m, color)
 
 
 def ellipsoid(radii, center=(0.0, 0.0, 0.0), color=(0.7, 0.7, 0.7), resolution: int = 8) -> Mesh:
@@ -144,4 +165,4 @@ def lathe(profile: np.ndarray, colors, segments: int = 20, closed_top: bool = Tr
     verts = np.concatenate([verts] + extra_v)
     tris = np.concatenate([tris] + caps).astype(np.int32)
     tcol = np.concatenate([tcol] + capc)
-    return Mesh(verts, tris, tcol.astype(np.float32), np.zeros(len(tris), np.uint8))
+    return Mesh(verts, tris, tcol.astype(np.float32))
