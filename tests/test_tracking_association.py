@@ -27,6 +27,10 @@ def test_chamfer_on_known_sets():
     sq = np.array([[x, y, 0.0] for x in (0, 1) for y in (0, 1)])
     assert chamfer_distance(sq, sq + [0, 0, 0.1]) == pytest.approx(0.1)
     assert chamfer_distance(P, np.zeros((0, 3))) == float("inf")
+    # large clouds (KD-tree path): two parallel 30 x 30 grids 0.1 apart
+    g = np.array([[x, y, 0.0] for x in range(30) for y in range(30)]) * 0.01
+    assert chamfer_distance(g, g + [0, 0, 0.1]) == pytest.approx(0.1)
+    assert chamfer_distance(g, np.concatenate([g, g[:1] + [0, 0, 0.9]])) == pytest.approx(0.5 * 0.9 / 901)
 
 
 def test_subsample_is_strided_and_bounded():
@@ -123,3 +127,27 @@ def test_missing_embedding_drops_the_feature_term():
     tracks = _set([_point_object([0, 0, 0], emb=None)])
     r = associate(tracks, _set([_point_object([0, 0, 0], emb=np.array([1.0, 0.0]))]), cfg)
     assert r.match_costs.tolist() == [pytest.approx(0.0)]
+
+
+def test_iou_upper_bound_bounds_the_exact_iou():
+    from scipy.spatial.transform import Rotation
+
+    from egograph.tracking.association import iou_upper_bound
+    from egograph.tracking.iou import iou_3d
+
+    rng = np.random.default_rng(3)
+    objs_t, objs_d = [], []
+    for k in range(30):
+        for objs in (objs_t, objs_d):
+            b = OrientedBox(rng.uniform(-0.2, 0.2, 3), Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix(),
+                            rng.uniform(0.1, 0.5, 3))
+            objs.append((b, SampledCloud(b.center[None], 1), None))
+    T, D = _set(objs_t), _set(objs_d)
+    idx = np.arange(30)
+    ub = iou_upper_bound(T, D, idx, idx)
+    exact = np.array([iou_3d(objs_t[k][0], objs_d[k][0]) for k in idx])
+    assert np.all(ub >= exact - 1e-12) and np.any(exact > 0)
+    # axis-aligned boxes: the bound is the exact IoU (1/3 for half-shifted unit cubes)
+    a = _set([(OrientedBox(np.zeros(3), np.eye(3), np.ones(3)), SampledCloud(np.zeros((1, 3)), 1), None)])
+    b = _set([(OrientedBox(np.array([0.5, 0, 0]), np.eye(3), np.ones(3)), SampledCloud(np.zeros((1, 3)), 1), None)])
+    assert iou_upper_bound(a, b, np.array([0]), np.array([0]))[0] == pytest.approx(1 / 3)

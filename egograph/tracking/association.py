@@ -11,10 +11,12 @@ tracks x detections:
 
 1. a ``cKDTree`` over the track centres: a pair is a candidate only when
    ``||c_i - c_j|| < gate_center_m + r_i + r_j`` (r: half the box diagonal);
-2. the IoU term (vectorised, exact), the feature term and a lower bound of the
-   Chamfer term (``||m_i - m_j|| - rho_i - rho_j``, m/rho the centroid and
-   radius of each point sample) give a lower bound of c_ij; pairs whose bound
-   exceeds ``max_cost`` are dropped without computing the Chamfer distance;
+2. the feature term, a lower bound of the Chamfer term
+   (``||m_i - m_j|| - rho_i - rho_j``, m/rho the centre and radius of a ball
+   around each point sample) and an upper bound of the IoU (the overlap of the
+   boxes' world-axis-aligned bounds) give a lower bound of c_ij; the exact
+   IoU (vectorised) is computed only where that bound is under ``max_cost``,
+   then the Chamfer distance only where the bound with the exact IoU is;
 3. pairs with ``c_ij > max_cost`` never match.
 
 The assignment is Hungarian (``scipy.optimize.linear_sum_assignment``) on the
@@ -150,6 +152,22 @@ class AssociationResult:
     num_costed: int = 0  # pairs whose full cost (with Chamfer) was computed
 
 
+def iou_upper_bound(tracks: ObjectSet, detections: ObjectSet, ti: np.ndarray, dj: np.ndarray) -> np.ndarray:
+    """An upper bound of IoU_3D for index pairs: the overlap of the boxes'
+    world-axis-aligned bounding boxes bounds their intersection, so
+    ``min(|AABB_i n AABB_j|, |o_i|, |o_j|) / (|o_i| + |o_j| - that)`` >= IoU."""
+    half_t = np.einsum("kij,kj->ki", np.abs(tracks.rotations[ti]), tracks.extents[ti] / 2.0)
+    half_d = np.einsum("kij,kj->ki", np.abs(detections.rotations[dj]), detections.extents[dj] / 2.0)
+    ct, cd = tracks.centers[ti], detections.centers[dj]
+    over = np.minimum(ct + half_t, cd + half_d) - np.maximum(ct - half_t, cd - half_d)
+    inter = np.prod(np.clip(over, 0.0, None), axis=1)
+    vt = np.prod(tracks.extents[ti], axis=1)
+    vd = np.prod(detections.extents[dj], axis=1)
+    inter = np.minimum(inter, np.minimum(vt, vd))
+    union = vt + vd - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
+
+
 def candidate_pairs(
     track_centers: np.ndarray,
     track_radii: np.ndarray,
@@ -223,16 +241,20 @@ def associate(
     )
     num_candidates = len(pairs)
     ti, dj = pairs[:, 0], pairs[:, 1]
-    iou = iou_3d_batch(
-        tracks.centers[ti], tracks.rotations[ti], tracks.extents[ti],
-        detections.centers[dj], detections.rotations[dj], detections.extents[dj],
-    )
     s = feature_similarity(
         tracks.embeddings, tracks.has_embedding, detections.embeddings, detections.has_embedding, ti, dj
     )
     # lower bound of the Chamfer term from the samples' bounding spheres
     gap = np.linalg.norm(tracks.cloud_centroids[ti] - detections.cloud_centroids[dj], axis=1)
     chamfer_lb = np.clip(gap - tracks.cloud_radii[ti] - detections.cloud_radii[dj], 0.0, None)
+    # exact IoU only where an upper bound of it (world AABB overlap) can keep the cost under max_cost
+    iou = iou_upper_bound(tracks, detections, ti, dj)
+    lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
+    maybe = np.flatnonzero((lb <= cfg.max_cost) & (iou > 0))
+    iou[maybe] = iou_3d_batch(
+        tracks.centers[ti[maybe]], tracks.rotations[ti[maybe]], tracks.extents[ti[maybe]],
+        detections.centers[dj[maybe]], detections.rotations[dj[maybe]], detections.extents[dj[maybe]],
+    )
     lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
     live = np.flatnonzero(lb <= cfg.max_cost)
     chamfer = np.full(len(pairs), np.inf)

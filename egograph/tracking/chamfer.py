@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
+
+DENSE_MAX_PAIRS = 256 * 256  # up to this many point pairs, Chamfer uses a dense distance matrix
 
 
 def subsample(points: np.ndarray, n: int) -> np.ndarray:
@@ -35,6 +38,9 @@ def chamfer_distance(
     Q = np.asarray(Q, dtype=np.float64)
     if len(P) == 0 or len(Q) == 0:
         return float("inf")
+    if len(P) * len(Q) <= DENSE_MAX_PAIRS:  # small samples: one dense distance matrix is faster than two KD queries
+        D = cdist(P, Q)
+        return 0.5 * (float(D.min(axis=1).mean()) + float(D.min(axis=0).mean()))
     tp = tree_p if tree_p is not None else cKDTree(P)
     tq = tree_q if tree_q is not None else cKDTree(Q)
     d_pq, _ = tq.query(P, k=1)
@@ -59,4 +65,6 @@ class SampledCloud:
         return self._tree
 
     def chamfer(self, other: "SampledCloud") -> float:
+        if len(self.points) * len(other.points) <= DENSE_MAX_PAIRS:
+            return chamfer_distance(self.points, other.points)
         return chamfer_distance(self.points, other.points, self.tree, other.tree)
