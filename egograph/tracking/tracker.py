@@ -68,7 +68,11 @@ def observation_noise(num_points: int, extent: np.ndarray, depth: float) -> tupl
 
 def _detection_key(det: Detection) -> tuple:
     c = np.asarray(det.box.center, dtype=np.float64)
-    return (-int(det.pixel_count), *np.round(c, 9).tolist(), *(int(v) for v in det.bbox_2d), len(det.points))
+    P = np.asarray(det.points, dtype=np.float64)
+    return (
+        -int(det.pixel_count), *np.round(c, 9).tolist(), *(int(v) for v in det.bbox_2d), len(P),
+        *np.round(P.sum(axis=0), 6).tolist(),
+    )
 
 
 def _check_detection(det: Detection, k: int, frame_index: int) -> None:
