@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from egograph.config import Config
-from egograph.errors import ConfigError
+from egograph.errors import ConfigError, InputError
 from egograph.io.sequence import open_sequence, read_mask_id_map
 
 log = logging.getLogger("egograph.pipeline")
@@ -42,6 +42,7 @@ class RunSummary:
     wall_s: float
     timings_ms: dict[str, float] = field(default_factory=dict)
     backend_stats: dict = field(default_factory=dict)
+    skipped_frames: list[int] = field(default_factory=list)  # input frames skipped as unreadable (docs/reliability.md)
 
     @property
     def fps(self) -> float:
@@ -59,6 +60,7 @@ class RunSummary:
             "fps": round(self.fps, 3),
             "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
             "backend": self.backend_stats,
+            "skipped_frames": list(self.skipped_frames),
         }
 
     def describe(self) -> str:
@@ -108,58 +110,140 @@ def run_sequence(
     resume: bool = False,
 ) -> RunSummary:
     """Track ``seq_path`` with ``cfg`` and write the run folder ``out``
-    (``docs/outputs.md``). Returns the run's summary."""
+    (``docs/outputs.md``). Returns the run's summary.
+
+    ``checkpoint_every``: save a resumable state every N input frames
+    (``RUN/checkpoint``); ``resume``: continue from the last one
+    (``docs/reliability.md``). Sequence-level input problems raise
+    :class:`~egograph.errors.InputError` before any work; a frame that
+    cannot be read or is rejected is skipped with a warning; a back-end
+    fault at a frame is logged and the run goes on."""
+    from egograph.reliability import checkpoint as ckpt
+    from egograph.reliability.frames import preflight, read_frame
+
     check_config(cfg)
     out = Path(out)
     seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
     n = len(seq) if max_frames is None else min(max_frames, len(seq))
     mode = cfg.pipeline.mode
+    preflight(seq, n, dense=cfg.pipeline.variant == "dense")
 
+    from egograph.config import dump_config
     from egograph.frontend.frontend import FrontEnd
     from egograph.output.writer import RunWriter
 
-    frontend = FrontEnd(cfg, seq.intrinsics)
-    tracker = make_tracker(cfg)
+    if cfg.pipeline.variant == "sparse":  # EgoTrack3D-Sparse (egograph/sparse, docs/sparse.md)
+        from egograph.sparse.frontend import SparseFrontEnd
+        from egograph.sparse.tracker import SparseTracker
+
+        frontend = SparseFrontEnd(cfg, seq.intrinsics, source=seq.root, meta=seq.meta)
+        tracker = SparseTracker(cfg, meta=seq.meta)
+    else:
+        frontend = FrontEnd(cfg, seq.intrinsics, source=seq.root)
+        tracker = make_tracker(cfg)
     estimator = None
     if mode != "heuristic":
         from egograph.backend import make_estimator
 
         estimator = make_estimator(mode, cfg)
 
-    writer = RunWriter(out, cfg, seq.name, mode, cfg.pipeline.tracker)
-    sums: dict[str, float] = {}
+    fingerprint = ckpt.run_fingerprint(seq.root, n, dump_config(cfg), mode)
+    state = ckpt.RunProgress()
+    loaded = None
+    if resume:
+        if ckpt.has_checkpoint(out):
+            loaded = ckpt.load_checkpoint(out, fingerprint, frontend)
+        else:
+            log.warning("%s: no checkpoint to resume from; starting the run from the first frame", out)
+    every = checkpoint_every or (loaded.checkpoint_every if loaded is not None else None)
+    journal = None
+    if loaded is not None:
+        ckpt.restore_tracks_file(out / "tracks.jsonl", loaded.tracks_bytes, loaded.tracks_lines)
+        frontend, tracker, state = loaded.frontend, loaded.tracker, loaded.progress
+    writer = RunWriter(out, cfg, seq.name, mode, cfg.pipeline.tracker, resume=loaded is not None)
+    if loaded is not None:
+        writer.frames_written = loaded.tracks_lines
     t_start = time.perf_counter()
-    cameras: list[np.ndarray] = []
     try:
-        frames = seq.frames(0, n)
-        for frame, detections in _progress(frontend.process(frames), n, progress, seq.name):
-            timings = dict(getattr(frontend, "last_timings_ms", {}) or {})
-            result = tracker.step(frame, detections)
+        if every and estimator is not None:
+            jpath = ckpt.checkpoint_dir(out) / ckpt.JOURNAL_FILE
+            if loaded is not None:
+                journal = ckpt.EstimatorJournal(jpath, truncate_to=loaded.journal_bytes)
+                journal.entries = loaded.journal_entries
+            else:
+                journal = ckpt.EstimatorJournal(jpath)
+        if loaded is not None:
+            if estimator is not None:
+                replayed = ckpt.replay_journal(
+                    ckpt.checkpoint_dir(out) / ckpt.JOURNAL_FILE, loaded.journal_bytes,
+                    lambda r: _backend_update(estimator, r, None),
+                )
+                log.info("resume: back end rebuilt from %d journaled frames", replayed)
+            log.info("resume: continuing at input frame %d of %d", state.next_input, n)
+
+        def handle(frame, detections, timings) -> None:
+            try:
+                result = tracker.step(frame, detections)
+            except InputError as e:  # frame-local: the tracker rejected this frame's detections
+                log.warning("%s: frame skipped", _named(e, seq.root, frame.index))
+                state.skipped.append((int(frame.index), str(e)))
+                return
             timings.update(result.timings_ms)
             if estimator is not None:
                 t0 = time.perf_counter()
-                estimates = estimator.update(result)
+                if journal is not None:
+                    journal.record(result)
+                estimates = _backend_update(estimator, result, state)
                 tracker.apply_estimates(estimates)
                 result.T_world_camera = estimator.camera_pose(frame.index)
                 result.tracks = tracker.states(frame.index)
                 timings["backend"] = (time.perf_counter() - t0) * 1e3
             result.timings_ms = timings
-            cameras.append(np.asarray(result.T_world_camera))
+            state.cameras.append(np.asarray(result.T_world_camera))
+            state.frames.append(int(frame.index))
             writer.write_frame(result)
             for k, v in timings.items():
-                sums[k] = sums.get(k, 0.0) + v
+                state.sums[k] = state.sums.get(k, 0.0) + v
 
+        for i in _progress(range(state.next_input, n), n - state.next_input, progress, seq.name):
+            frame, why = read_frame(seq, i)
+            if frame is not None:
+                try:
+                    ready = [(f, d, dict(frontend.last_timings_ms or {})) for f, d in frontend.push(frame)]
+                except InputError as e:  # frame-local: the front end rejected the frame (nothing buffered)
+                    log.warning("%s: frame skipped", _named(e, seq.root, i))
+                    ready, why = [], str(e)
+                for f, d, timings in ready:
+                    handle(f, d, timings)
+            if why is not None:
+                state.skipped.append((i, why))
+            state.next_input = i + 1
+            if every and state.next_input % every == 0 and state.next_input < n:
+                ckpt.save_checkpoint(
+                    out, fingerprint=fingerprint, checkpoint_every=every, progress=state, frontend=frontend,
+                    tracker=tracker, tracks_path=writer.tracks_path, tracks_lines=writer.frames_written,
+                    journal=journal,
+                )
+        for f, d in frontend.finish():
+            handle(f, d, dict(frontend.last_timings_ms or {}))
+        if not state.cameras:
+            first = state.skipped[0][1] if state.skipped else "no frames"
+            raise InputError(f"no frame could be processed ({len(state.skipped)} skipped; first: {first})", seq.root)
+
+        cameras = state.cameras
         backend_stats: dict = {}
         if estimator is not None:
             t0 = time.perf_counter()
             final = estimator.finalize()
             tracker.apply_estimates(final.objects)
-            if final.cameras is not None and len(final.cameras) == len(cameras):
-                cameras = list(final.cameras)
+            if final.cameras is not None and all(i < len(final.cameras) for i in state.frames):
+                cameras = [np.asarray(final.cameras[i]) for i in state.frames]
             if getattr(final, "per_frame", None):
                 writer.rewrite_tracks(_rederive(out, final))
             backend_stats = dict(estimator.stats()) if hasattr(estimator, "stats") else {}
             backend_stats["finalize_ms"] = round((time.perf_counter() - t0) * 1e3, 3)
+        if state.backend_faults:
+            backend_stats["pipeline_backend_faults"] = len(state.backend_faults)
         summaries = tracker.summaries()
         camera_path = np.array([T[:3, 3] for T in cameras]) if cameras else np.zeros((0, 3))
         gt_map = read_mask_id_map(seq.root)
@@ -175,13 +259,45 @@ def run_sequence(
             num_objects=len(summaries),
             num_moving=sum(1 for s in summaries if s.moving_intervals),
             wall_s=wall,
-            timings_ms={k: v / nf for k, v in sums.items()},
+            timings_ms={k: v / nf for k, v in state.sums.items()},
             backend_stats=backend_stats,
+            skipped_frames=[i for i, _ in state.skipped],
         )
         writer.write_summary(summary.to_dict())
     finally:
+        if journal is not None:
+            journal.close()
         writer.close()
+    if every:
+        ckpt.remove_checkpoint(out)
     return summary
+
+
+#: what a GTSAM/numpy fault inside an estimator update raises
+BACKEND_FAULTS = (RuntimeError, ValueError, FloatingPointError, ArithmeticError, np.linalg.LinAlgError)
+
+
+def _backend_update(estimator, result, state) -> dict:
+    """``estimator.update(result)``; a fault the estimator did not recover from
+    itself is logged with the frame and the frame keeps the tracker's boxes
+    (``state`` records it; ``None`` while replaying a journal)."""
+    try:
+        return estimator.update(result) or {}
+    except BACKEND_FAULTS as e:
+        msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        if state is not None:
+            log.error("frame %d: back-end fault, the frame keeps the tracker's estimates: %s", result.frame_index, msg)
+            state.backend_faults.append((int(result.frame_index), msg))
+        return {}
+
+
+def _named(e: InputError, root: Path, frame: int) -> str:
+    """The error's message, with the sequence folder and frame when it names neither."""
+    if e.path is None and e.frame is None:
+        return f"{root}, frame {frame}: {e}"
+    if e.path is None:
+        return f"{root}: {e}"
+    return str(e)
 
 
 def _rederive(out: Path, final):
