@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy import ndimage
 from scipy.spatial.transform import Rotation
 
 
@@ -76,18 +77,18 @@ def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, 
     objects, never pixels.
     """
     out = np.zeros_like(mask)
-    labels = np.unique(mask)
-    labels = labels[labels > 0]
     kernel = {r: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)) for r in range(1, max_morph_px + 1)}
     H, W = mask.shape
     order = []
-    for lab in labels:
-        ys, xs = np.nonzero(mask == lab)
-        if len(ys) < min_area or rng.random() < p_drop:
+    m = max_morph_px + 1
+    for lab, sl in enumerate(ndimage.find_objects(np.maximum(mask, 0)), start=1):
+        if sl is None:
             continue
-        y0, y1 = max(ys.min() - max_morph_px - 1, 0), min(ys.max() + max_morph_px + 2, H)
-        x0, x1 = max(xs.min() - max_morph_px - 1, 0), min(xs.max() + max_morph_px + 2, W)
+        y0, y1 = max(sl[0].start - m, 0), min(sl[0].stop + m, H)
+        x0, x1 = max(sl[1].start - m, 0), min(sl[1].stop + m, W)
         crop = (mask[y0:y1, x0:x1] == lab).astype(np.uint8)
+        if int(crop.sum()) < max(min_area, 1) or rng.random() < p_drop:
+            continue
         if rng.random() < p_morph:
             r = int(rng.integers(1, max_morph_px + 1))
             crop = cv2.erode(crop, kernel[r]) if rng.random() < 0.6 else cv2.dilate(crop, kernel[r])

@@ -10,6 +10,8 @@ from __future__ import annotations
 import json
 import time
 import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -89,7 +91,7 @@ def sample_points(depth: np.ndarray, exclude: np.ndarray, rays_cam: np.ndarray, 
     idx = np.flatnonzero((depth > 0).ravel() & ~exclude.ravel())
     if len(idx) == 0 or n <= 0:
         return np.zeros((0, 3), np.float32)
-    pick = np.sort(rng.choice(idx, size=min(n, len(idx)), replace=False))
+    pick = idx[np.unique(rng.integers(0, len(idx), size=n))]  # ~n distinct pixels, sorted
     pc = rays_cam.reshape(-1, 3)[pick] * depth.ravel()[pick, None]
     return (pc @ T_world_camera[:3, :3].T + T_world_camera[:3, 3]).astype(np.float32)
 
@@ -104,7 +106,7 @@ def build(opts: SynthOptions, seed: int, preset: str = "") -> tuple[Layout, Scri
         return build_aria(opts, r_layout, r_script)
     layout = build_layout(layout_spec(opts), r_layout)
     spec = WalkSpec(interactions=opts.interactions, pick_prob=opts.pick_prob, head_turn_prob=opts.head_turn_prob,
-                    tempo=opts.tempo)
+                    tempo=opts.tempo, rearrange_prob=opts.rearrange_prob)
     return layout, plan_walk(layout, spec, opts.frames, opts.fps, r_script)
 
 
@@ -161,13 +163,16 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         except ImportError:  # pragma: no cover
             pass
     step_ns = int(round(1e9 / opts.fps))
+    # PNG encoding runs in a writer thread (OpenCV releases the GIL) while the next frame renders
+    pool = ThreadPoolExecutor(max_workers=1)
+    pending: deque = deque()
     for f in it:
         t0 = time.perf_counter()
         active = [h for h in script.held if h.grasp <= f <= h.release]
         key = tuple(sorted(h.instance_id for h in active))
         # put-downs that happened before this frame
         for h in script.held:
-            if h.release < f and pose_now[h.instance_id] is not h.T_dest:
+            if f == h.release + 1:
                 pose_now[h.instance_id] = h.T_dest
                 world_meshes[h.instance_id] = layout.object(h.instance_id).model.mesh.transformed(h.T_dest)
                 boxes[h.instance_id] = _box(model_boxes[h.instance_id], h.T_dest)
@@ -209,11 +214,17 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         frame = Frame(index=f, timestamp_ns=f * step_ns, rgb=r.rgb, T_world_camera=T_read, intrinsics=intr,
                       depth=depth, mask=mask, hand_mask=r.hand, points_world=pts)
         gt = GroundTruthFrame(index=f, timestamp_ns=f * step_ns, boxes=dict(boxes), visible=visible)
-        writer.write_frame(frame, gt=gt, gt_pose=T_clean if poses_degraded else None, pred_mask=pred)
+        pending.append(pool.submit(writer.write_frame, frame, gt=gt, gt_pose=T_clean if poses_degraded else None,
+                                   pred_mask=pred))
+        while len(pending) > 2:
+            pending.popleft().result()  # re-raises a write error here
         t3 = time.perf_counter()
         t_render += t1 - t0
         t_other += t2 - t1
         t_write += t3 - t2
+    while pending:
+        pending.popleft().result()
+    pool.shutdown(wait=True)
     mapping = {**split_ids.mapping, **pred_ids.mapping}
     gt_dir = out / "gt"
     gt_dir.mkdir(parents=True, exist_ok=True)
@@ -222,7 +233,7 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     writer.close()
     ms = 1000.0 / max(N, 1)
     return SynthInfo(N, len(layout.objects), len(interactions), out,
-                     {"render": t_render * ms, "degrade": t_other * ms, "write": t_write * ms})
+                     {"render": t_render * ms, "degrade": t_other * ms, "write_wait": t_write * ms})
 
 
 def _look_alikes(layout: Layout) -> list[list[int]]:

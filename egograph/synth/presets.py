@@ -28,6 +28,7 @@ class SynthOptions:
     pick_prob: float = 0.5
     head_turn_prob: float = 0.3
     tempo: float = 1.0
+    rearrange_prob: float = 0.0  # chance of a second put-down + pick-up at one stop
     # outputs
     points_per_frame: int = 300  # sparse world points in points/ (0 = none)
     pred_masks: bool = True  # masks_pred/ (degraded GT masks, unstable ids)
@@ -55,10 +56,11 @@ _APARTMENT = dict(frames=2400, width=512, height=512, scene="apartment", objects
 PRESETS: dict[str, SynthOptions] = {
     "tiny": SynthOptions(frames=60, width=160, height=160, scene="tiny", objects=14, unique_models=9,
                          interactions=1, pick_prob=0.0, head_turn_prob=0.0, tempo=0.5, points_per_frame=200),
-    "tabletop": SynthOptions(),
+    "tabletop": SynthOptions(pick_prob=0.8),
     "apartment": SynthOptions(**_APARTMENT),
-    "kitchen-busy": SynthOptions(frames=2400, width=512, height=512, scene="kitchen", objects=130,
-                                 unique_models=16, interactions=18, pick_prob=1.0, head_turn_prob=0.2),
+    "kitchen-busy": SynthOptions(frames=3000, width=512, height=512, scene="kitchen", objects=110,
+                                 unique_models=16, interactions=18, pick_prob=1.0, head_turn_prob=0.2, tempo=0.6,
+                                 rearrange_prob=0.7),
     "apartment-drift": SynthOptions(**_APARTMENT, pose_drift=True, pose_jitter=True),
     "apartment-noisy": SynthOptions(**_APARTMENT, depth_noise=True, mask_noise=True),
     "aria-walk": SynthOptions(frames=340, width=512, height=512, scene="aria", objects=60, unique_models=30,

@@ -241,6 +241,7 @@ class WalkSpec:
     head_height: tuple[float, float] = (1.5, 1.8)
     speed: float = 1.1  # m/s walking
     tempo: float = 1.0  # < 1: faster dwell (tiny)
+    rearrange_prob: float = 0.0  # chance of a second put-down + pick-up at one stop
 
 
 class _Keys:
@@ -282,18 +283,20 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
             xy = (o.T_world[:2, 3] - s.center) @ yaw_matrix(s.yaw)[:2, :2]
             occupant[s.id][o.id] = (xy, o.model.footprint_radius)
 
+    pose_cur = {o.id: o.T_world for o in layout.objects}  # where each object is now
+
     def pickable(sid):
         out = []
         for iid in sorted(occupant[sid]):
             m = layout.object(iid).model
-            if m.height < 0.32 and m.footprint_radius < 0.14:
+            if m.height < 0.3 and m.footprint_radius < 0.1:
                 out.append(iid)
         return out
 
-    def free_spot(sid, r):
+    def free_spot(sid, r, height):
         s = surfaces[sid]
         lo, hi = -s.size / 2 + r, s.size / 2 - r
-        if np.any(lo > hi):
+        if np.any(lo > hi) or height > s.clearance:
             return None
         for _ in range(200):
             xy = rng.uniform(lo, hi)
@@ -321,10 +324,11 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
             break
         stops.append(nxt.id)
         est += walk + est_stop
-    if len(stops) >= 2 or len(surfaces) > 1:
+    if len(surfaces) > 1:
         if len(stops) == 1:
             stops.append(next(s.id for s in surfaces if s.id != start))
-        stops.append(start)  # the revisit
+        if stops[-1] != start:
+            stops.append(start)  # the revisit
 
     # ---- keyframes, in planning seconds
     keys = _Keys()
@@ -353,43 +357,49 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
         for _ in range(int(rng.integers(1, 3))):
             g = np.array([*s.local_to_world(rng.uniform(-s.size / 2, s.size / 2) * 0.8), s.z])
             keys.add(keys.now + 0.6 * tp, *s.stand, *_look(s.stand, z_eye, g))
-        if holding is not None:  # put it down here
-            m = layout.object(holding["iid"]).model
-            xy = free_spot(sid, m.footprint_radius)
-            last = k == len(stops) - 1
-            if xy is None and last:
-                sid_b, xy = holding["sid"], holding["xy"]  # back where it came from (still free)
-                s_b = surfaces[sid_b]
-            else:
-                s_b = s
-            if xy is not None:
-                w = s_b.local_to_world(xy)
-                g = np.array([w[0], w[1], s_b.z])
-                keys.add(keys.now + 0.35 * tp, *s.stand, *_look(s.stand, z_eye, g))
-                t_place = keys.now + 0.05
-                t_rel = keys.add(keys.now + 0.6 * tp, *s.stand, *_look(s.stand, z_eye, g + [0, 0, 0.02]))
-                T_dest = np.eye(4)
-                T_dest[:3, :3] = yaw_matrix(float(rng.uniform(-np.pi, np.pi)))
-                T_dest[:3, 3] = (w[0], w[1], s_b.z)
-                occupant[s_b.id][holding["iid"]] = (xy, m.footprint_radius)
-                events.append(dict(holding, t_place=t_place, t_release=t_rel, T_dest=T_dest, dest=s_b.id))
-                keys.add(keys.now + 0.4 * tp, *s.stand, *_look(s.stand, z_eye, g))
-                holding = None
-        if k < len(stops) - 1 and remaining > 0 and holding is None and (k == 0 or rng.random() < spec.pick_prob):
-            cands = pickable(sid)
-            if cands:
-                iid = int(rng.choice(cands))
-                o = layout.object(iid)
-                g = o.T_world[:3, 3] + [0, 0, 0.5 * o.model.height]
-                yaw_o = float(np.arctan2(o.T_world[1, 0], o.T_world[0, 0]))
-                keys.add(keys.now + 0.35 * tp, *s.stand, *_look(s.stand, z_eye, g))
-                t_reach = keys.now
-                t_grasp = keys.add(keys.now + 0.5 * tp, *s.stand, *_look(s.stand, z_eye, g))
-                t_lift = keys.add(keys.now + 0.5 * tp, *s.stand, *_look(s.stand, z_eye, g + [0, 0, 0.15]))
-                xy, r = occupant[sid].pop(iid)
-                holding = dict(iid=iid, sid=sid, xy=xy, t_reach=t_reach, t_grasp=t_grasp, t_lift=t_lift,
-                               T_rest=o.T_world.copy(), yaw_o=yaw_o)
-                remaining -= 1
+        cycles = 2 if rng.random() < spec.rearrange_prob else 1  # a second put-down/pick-up at the same stop
+        for _cycle in range(cycles):
+            if holding is not None:  # put it down here
+                m = layout.object(holding["iid"]).model
+                xy = free_spot(sid, m.footprint_radius, m.height)
+                last = k == len(stops) - 1
+                if xy is None and last:
+                    sid_b, xy = holding["sid"], holding["xy"]  # back where it came from (still free)
+                    s_b = surfaces[sid_b]
+                else:
+                    s_b = s
+                if xy is not None:
+                    w = s_b.local_to_world(xy)
+                    g = np.array([w[0], w[1], s_b.z])
+                    keys.add(keys.now + 0.35 * tp, *s.stand, *_look(s.stand, z_eye, g))
+                    t_place = keys.now + 0.05
+                    t_rel = keys.add(keys.now + 0.6 * tp, *s.stand, *_look(s.stand, z_eye, g + [0, 0, 0.02]))
+                    T_dest = np.eye(4)
+                    T_dest[:3, :3] = yaw_matrix(float(rng.uniform(-np.pi, np.pi)))
+                    T_dest[:3, 3] = (w[0], w[1], s_b.z)
+                    occupant[s_b.id][holding["iid"]] = (xy, m.footprint_radius)
+                    pose_cur[holding["iid"]] = T_dest
+                    events.append(dict(holding, t_place=t_place, t_release=t_rel, T_dest=T_dest, dest=s_b.id))
+                    keys.add(keys.now + 0.4 * tp, *s.stand, *_look(s.stand, z_eye, g))
+                    holding = None
+            stops_left = len(stops) - 1 - k  # stops after this one where it could be put down
+            want = k == 0 or remaining >= stops_left or rng.random() < spec.pick_prob
+            if stops_left > 0 and remaining > 0 and holding is None and want:
+                cands = pickable(sid)
+                if cands:
+                    iid = int(rng.choice(cands))
+                    o = layout.object(iid)
+                    T_o = pose_cur[iid]
+                    g = T_o[:3, 3] + [0, 0, 0.5 * o.model.height]
+                    yaw_o = float(np.arctan2(T_o[1, 0], T_o[0, 0]))
+                    keys.add(keys.now + 0.35 * tp, *s.stand, *_look(s.stand, z_eye, g))
+                    t_reach = keys.now
+                    t_grasp = keys.add(keys.now + 0.5 * tp, *s.stand, *_look(s.stand, z_eye, g))
+                    t_lift = keys.add(keys.now + 0.5 * tp, *s.stand, *_look(s.stand, z_eye, g + [0, 0, 0.15]))
+                    xy, r = occupant[sid].pop(iid)
+                    holding = dict(iid=iid, sid=sid, xy=xy, t_reach=t_reach, t_grasp=t_grasp, t_lift=t_lift,
+                                   T_rest=T_o.copy(), yaw_o=yaw_o)
+                    remaining -= 1
         if rng.random() < spec.head_turn_prob:  # a fast head turn and back
             y0, p0 = keys.v[-1][2], keys.v[-1][3]
             dy = float(rng.choice([-1, 1]) * rng.uniform(1.1, 1.9))
