@@ -108,13 +108,13 @@ class BackendConfig:
     motion_sigma_t: float = 0.5  # random walk of moving (hand-held) objects, metres per sqrt(second)
     motion_sigma_r: float = 2.0  # radians per sqrt(second)
     fusion_sigma: float = 1e-3  # tight Between for landmark fusion
-    lag_frames: int = 60  # window of the fixed-lag smoother (online-slam)
+    lag_frames: int = 30  # window of the fixed-lag smoother (online-slam), frames
     static_obs_every: int = 10  # trusted cameras: summarise a still static object's observations into one factor per k
     slam_obs_every: int = 3  # camera variables: a factor for every k-th observation of a still static object
     trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" (docs/backend.md)
     relinearize_threshold: float = 0.01
     covariances: bool = True
-    slam_covariances_per_frame: int = 1  # online-slam: marginals refreshed per frame (stalest in-view first; 0 = all)
+    slam_covariances_per_frame: int = 0  # online-slam: exact marginals per frame (stalest first); else conditional on cameras
     optimize_cameras_offline: bool = False
 
 

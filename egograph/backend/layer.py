@@ -42,7 +42,7 @@ from egograph.geometry import is_valid_pose
 from egograph.observations import FrameResult, Observation
 from egograph.backend.summary import closest_axis_permutation, summarise_poses
 from factors.keys import MAX_TRACK_ID, KeyScheme
-from factors.noise import pose_sigmas, random_walk_sigmas, robust_kernel, sigmas_valid
+from factors.noise import pose_sigmas, random_walk_sigmas, robust_kernel
 from factors.records import FactorRecord, to_factor
 
 log = logging.getLogger("egograph.backend")
@@ -152,9 +152,9 @@ class ObjectLayer:
             for obs in result.observations:
                 self._drop(up, t, obs.track_id, f"camera pose invalid ({bad})")
             return up
-        pose_bad = _pose_problems([o.T_camera_object for o in result.observations])
-        for obs, pb in zip(result.observations, pose_bad):
-            reason = pb or self._invalid(obs, t)
+        problems = _frame_problems(result.observations, t)
+        for obs, pb in zip(result.observations, problems):
+            reason = pb or self._merged_away(obs)
             if reason is not None:
                 self._drop(up, t, getattr(obs, "track_id", -1), reason)
                 continue
@@ -230,26 +230,10 @@ class ObjectLayer:
         return set(self.poses)
 
     # ------------------------------------------------------------ internals
-    def _invalid(self, obs: Observation, t: int) -> str | None:
-        try:
-            j = int(obs.track_id)
-        except (TypeError, ValueError):
-            return f"track id {obs.track_id!r} is not an integer"
-        if not 0 <= j <= MAX_TRACK_ID:
-            return f"track id {j} outside [0, {MAX_TRACK_ID}]"
-        if int(obs.frame_index) != t:
-            return f"observation frame {obs.frame_index} != frame {t}"
-        ext = np.asarray(obs.extent, dtype=np.float64)
-        if ext.shape != (3,) or not np.all(np.isfinite(ext)) or np.any(ext <= 0):
-            return f"extent {ext.tolist()} is not 3 positive finite numbers"
-        w = float(obs.weight)
-        if not np.isfinite(w) or w <= 0:
-            return f"weight {w} is not positive"
-        if not sigmas_valid(pose_sigmas(obs.sigma_t, obs.sigma_r, w)):
-            return f"sigmas (t={obs.sigma_t}, r={obs.sigma_r}, weight={w}) outside [1e-6, 1e4]"
-        tr = self.tracks.get(j)
+    def _merged_away(self, obs: Observation) -> str | None:
+        tr = self.tracks.get(int(obs.track_id))
         if tr is not None and tr.merged_into is not None:
-            return f"track {j} was merged into {tr.merged_into}"
+            return f"track {obs.track_id} was merged into {tr.merged_into}"
         return None
 
     def _drop(self, up: LayerUpdate, t: int, j: int, reason: str) -> None:
@@ -399,6 +383,46 @@ class ObjectLayer:
                     up.touched_keys.add(k)
             if graph is not None:
                 graph.add(to_factor(rec, self.kernel))
+
+
+def _frame_problems(observations: list[Observation], t: int) -> list[str | None]:
+    """Why each observation of frame ``t`` cannot be used (``None`` when it
+    can): bad track id or frame, pose, extent, weight or sigmas. One
+    vectorised pass over the frame."""
+    n = len(observations)
+    out = _pose_problems([o.T_camera_object for o in observations])
+    if n == 0:
+        return out
+    try:
+        ids = np.array([o.track_id for o in observations], dtype=np.float64)
+        frames = np.array([o.frame_index for o in observations], dtype=np.float64)
+        st = np.array([o.sigma_t for o in observations], dtype=np.float64)
+        sr = np.array([o.sigma_r for o in observations], dtype=np.float64)
+        w = np.array([o.weight for o in observations], dtype=np.float64)
+        ext = np.array([np.asarray(o.extent, dtype=np.float64).reshape(-1)[:3] if np.size(o.extent) == 3
+                        else np.full(3, np.nan) for o in observations])
+    except (TypeError, ValueError) as e:
+        return [f"observation fields are not numbers ({e})"] * n
+    from factors import noise
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_t, s_r = st / np.sqrt(w), sr / np.sqrt(w)
+    ok_sig = lambda s: np.isfinite(s) & (s >= noise.MIN_SIGMA) & (s <= noise.MAX_SIGMA)  # noqa: E731
+    checks = [
+        (~(np.isfinite(ids) & (ids == np.round(ids)) & (ids >= 0) & (ids <= MAX_TRACK_ID)),
+         lambda i: f"track id {observations[i].track_id!r} is not an integer in [0, {MAX_TRACK_ID}]"),
+        (frames != t, lambda i: f"observation frame {observations[i].frame_index} != frame {t}"),
+        (~(np.isfinite(ext).all(axis=1) & (ext > 0).all(axis=1)),
+         lambda i: f"extent {np.asarray(observations[i].extent).tolist()} is not 3 positive finite numbers"),
+        (~(np.isfinite(w) & (w > 0)), lambda i: f"weight {w[i]} is not positive"),
+        (~(ok_sig(s_t) & ok_sig(s_r)),
+         lambda i: f"sigmas (t={st[i]}, r={sr[i]}, weight={w[i]}) outside [{noise.MIN_SIGMA}, {noise.MAX_SIGMA}]"),
+    ]
+    for bad, msg in checks:
+        for i in np.flatnonzero(bad):
+            if out[i] is None:
+                out[i] = msg(i)
+    return out
 
 
 def _pose_problems(poses: list, tol: float = 1e-3) -> list[str | None]:

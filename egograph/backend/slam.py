@@ -64,6 +64,7 @@ class OnlineSlamEstimator:
         self.estimates: dict[int, ObjectEstimate] = {}
         self._cov: dict[int, np.ndarray] = {}
         self._cov_frame: dict[int, int] = {}
+        self._info: dict[int, np.ndarray] = {}
         self.faults = Faults()
         self.counts: dict[str, int] = {}
         self.last_frame: int | None = None
@@ -135,6 +136,7 @@ class OnlineSlamEstimator:
             self.cams.set(t, T_in)
         for r in accepted:
             self.counts[r.kind] = self.counts.get(r.kind, 0) + 1
+        self._accumulate_information(accepted)
         self.window.append((t, accepted))
         while self.window and self.window[0][0] < t - self.lag:
             self.window.popleft()
@@ -159,11 +161,8 @@ class OnlineSlamEstimator:
                 # the last marginal computed for it (older, so conservative);
                 # a fresh one only when it never had one
                 cov = self._cov.get(k)
-                if cov is None and self.cfg.backend.covariances:
-                    try:
-                        cov = np.asarray(self.smoother.marginalCovariance(k))
-                    except RuntimeError:
-                        cov = None
+                if cov is None:
+                    cov = self._approx_cov(k)
             out[k] = (T, cov)
         return out
 
@@ -207,11 +206,11 @@ class OnlineSlamEstimator:
         out = {}
         poses = {}
         budget = int(self.cfg.backend.slam_covariances_per_frame)
-        if self.cfg.backend.covariances:
-            # marginals in a coupled window cost ~1 ms each: refresh the
-            # stalest of the keys that got factors, a few per frame
+        if self.cfg.backend.covariances and budget > 0:
+            # exact marginals in a coupled window cost ~10-30 ms each: refresh
+            # only the stalest few of the keys that got factors
             stale = sorted((self._cov_frame.get(k, -1), k) for k in touched if k in self.ts)
-            for _, k in stale[: budget if budget > 0 else None]:
+            for _, k in stale[:budget]:
                 try:
                     self._cov[k] = np.asarray(self.smoother.marginalCovariance(k))
                     self._cov_frame[k] = self.last_frame if self.last_frame is not None else 0
@@ -223,11 +222,42 @@ class OnlineSlamEstimator:
                 continue
             T = self.smoother.calculateEstimatePose3(tr.key).matrix()
             poses[tr.key] = T
-            est = ObjectEstimate(j, T, tr.extent, self._cov.get(tr.key), tr.moving)
+            cov = self._cov.get(tr.key) if tr.key in self._cov_frame else None
+            if cov is None and self.cfg.backend.covariances:
+                cov = self._approx_cov(tr.key)
+            est = ObjectEstimate(j, T, tr.extent, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
         self.layer.set_poses(poses)
         return out
+
+    def _accumulate_information(self, records: list[FactorRecord]) -> None:
+        """Per object key, the diagonal information its factors give it with
+        the cameras held fixed (observations add ``1 / sigma^2``; a random
+        walk passes ``1 / (1 / info_prev + sigma_rw^2)`` on to the next node;
+        a re-introduced prior adds its inverse covariance diagonal)."""
+        info = self._info
+        for r in records:
+            if r.kind == "object_obs":
+                k = r.keys[1]
+                info[k] = info.get(k, 0.0) + 1.0 / np.asarray(r.sigmas) ** 2
+            elif r.kind in ("motion", "link", "fusion"):
+                a, b = r.keys
+                if a in info:
+                    info[b] = info.get(b, 0.0) + 1.0 / (1.0 / info[a] + np.asarray(r.sigmas) ** 2)
+            elif r.kind == "reintroduce":
+                k = r.keys[0]
+                info[k] = info.get(k, 0.0) + 1.0 / np.maximum(np.diag(np.asarray(r.sigmas)), 1e-18)
+
+    def _approx_cov(self, key: int) -> np.ndarray | None:
+        """The conditional covariance of an object key given the window's
+        cameras (diagonal): cheap enough for every frame. The exact marginal
+        (which adds the cameras' uncertainty) is computed at :meth:`finalize`
+        and, with ``slam_covariances_per_frame > 0``, for a few keys a frame."""
+        inf = self._info.get(key)
+        if inf is None:
+            return None
+        return np.diag(1.0 / np.asarray(inf))
 
     def camera_pose(self, frame_index: int) -> np.ndarray:
         return self.cams[frame_index].copy()
