@@ -1,0 +1,117 @@
+"""The ``[sparse]`` table of a config (``configs/sparse.toml``), typed.
+
+:class:`~egograph.config.Config` keeps tables of optional variants in
+``cfg.extra``; :func:`sparse_config` turns ``cfg.extra["sparse"]`` into a
+:class:`SparseConfig` with the same strict rules as the core tables (unknown
+keys and wrong types are :class:`~egograph.errors.ConfigError` s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from egograph.config import Config, _build
+from egograph.errors import ConfigError
+
+UP_AXES = {"z": (0.0, 0.0, 1.0), "y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0)}
+
+
+@dataclass
+class SparseConfig:
+    """EgoTrack3D-Sparse (Sec. 3.2). Thresholds in pixels are of the stored image."""
+
+    # --- masks and prompts
+    segmenter: str = "sequence"  # "sequence": the masks of pipeline.mask_dir (e.g. masks_pred)
+    min_area_px: int = 60  # prompts of smaller masks are ignored
+    border_margin_px: int = 4  # prompts whose 2D box comes this close to the border are discarded
+    hand_exclude_overlap: float = 0.3  # discard a prompt when this fraction of its mask is hand
+    # --- box lifting
+    lifter: str = "geometric"  # "geometric" (offline, no model) | "onnx" (BoxerNet-compatible export)
+    onnx_model: str = ""  # local path of the exported model, for lifter = "onnx"
+    up_axis: str = "auto"  # gravity "up" of the world: auto (ADT: y, else z) | z | y | -y | -z
+    point_window_frames: int = 30  # sparse points of this many latest frames are pooled (a SLAM map's recent points)
+    dynamic_current_points: bool = True  # dynamic prompts use only this frame's points
+    min_depth_m: float = 0.05
+    outlier_method: str = "mode"  # "mode" (depth-histogram mode, then MAD) | "mad" (MAD around the median)
+    outlier_k: float = 3.0  # keep |z - z_ref| <= k * 1.4826 * MAD
+    depth_bin_m: float = 0.05  # histogram bin of the "mode" method
+    min_sigma_m: float = 0.01  # floor on the robust depth sigma
+    height_quantile: float = 0.0  # trim this quantile at each end of the vertical span
+    min_extent_m: float = 0.02  # floor on box sides (a handful of points span almost nothing)
+    prompt_extent: bool = True  # sides at least the 2D box's width at the object's depth
+    min_points: int = 3  # fewer inlier points: no box
+    confidence_n0: float = 8.0  # c_n = 1 - exp(-n / n0)
+    min_confidence: float = 0.3  # boxes below this are discarded
+    # --- interaction-guided dynamics
+    dynamics: bool = True  # masks touching the interacting hand region are dynamic
+    hand_source: str = "masks"  # "masks" (the sequence's hands/) | "mps" (palm discs from MPS wrist/palm poses)
+    mps_hands: str = ""  # wrist_and_palm_poses(_v2).csv, for hand_source = "mps"
+    mps_trajectory: str = ""  # the MPS closed_loop_trajectory.csv of the same recording
+    palm_radius_m: float = 0.08  # disc radius around a projected palm
+    interaction_radius_px: int = 6  # the hand mask dilated by this many px is the interaction region
+    dynamic_overlap: float = 0.08  # fraction of a mask inside the interaction region to be dynamic
+    dynamic_max_area_fraction: float = 0.25  # masks larger than this fraction of the image never are
+    # --- dynamic mask associator (2D anchoring)
+    anchoring: bool = True
+    propagator: str = "lk"  # "lk" (LK points + RANSAC similarity warp) | "sam2" (local checkpoint)
+    sam2_checkpoint: str = ""
+    anchor_frames: int = 15  # K: frames a dynamic mask is propagated after its last dynamic detection
+    anchor_overlap: float = 0.5  # |det n propagated| / |det| to hard-associate
+    lk_max_corners: int = 60
+    lk_win_size: int = 15
+    ransac_threshold_px: float = 2.0
+    # --- tracking
+    chamfer_on: str = "corners"  # Eq. 4 Chamfer on "corners" (box corners + centre) or "points"
+    max_fused_weight: float = 30.0  # cap on the summed confidence of a static track (keeps it adaptive)
+    merge_iou: float = 0.25  # duplicates: 3D box IoU above this ...
+    merge_similarity: float = 0.6  # ... and appearance cosine similarity above this
+
+
+def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:
+    """The world's up vector for ``up_axis`` (``auto``: +y for ADT sequences, whose
+    scene frame has gravity along -y, else +z as in the synthetic scenes)."""
+    if name == "auto":
+        name = "y" if meta and ("adt" in meta or str(meta.get("source", "")).startswith("adt")) else "z"
+    if name not in UP_AXES:
+        raise ConfigError(f"[sparse] up_axis must be auto or one of {', '.join(UP_AXES)}, got {name!r}")
+    return np.array(UP_AXES[name], dtype=np.float64)
+
+
+_CHOICES = {
+    "segmenter": ("sequence",),
+    "lifter": ("geometric", "onnx"),
+    "outlier_method": ("mode", "mad"),
+    "hand_source": ("masks", "mps"),
+    "propagator": ("lk", "sam2"),
+    "chamfer_on": ("corners", "points"),
+}
+
+
+def sparse_config(cfg: Config | dict | None) -> SparseConfig:
+    """The typed ``[sparse]`` table of ``cfg`` (defaults when it has none)."""
+    if cfg is None:
+        table = {}
+    elif isinstance(cfg, dict):
+        table = cfg
+    else:
+        table = cfg.extra.get("sparse", {})
+    if not isinstance(table, dict):
+        raise ConfigError("[sparse] must be a table")
+    sc = _build(SparseConfig, table, "sparse")
+    for key, allowed in _CHOICES.items():
+        v = getattr(sc, key)
+        if v not in allowed:
+            raise ConfigError(f"[sparse] {key} must be one of {', '.join(allowed)}, got {v!r}")
+    for key in ("hand_exclude_overlap", "dynamic_overlap", "anchor_overlap", "dynamic_max_area_fraction", "min_confidence"):
+        v = getattr(sc, key)
+        if not 0.0 <= v <= 1.0:
+            raise ConfigError(f"[sparse] {key} must lie in [0, 1], got {v}")
+    if sc.anchor_frames < 0 or sc.point_window_frames < 1 or sc.min_points < 1:
+        raise ConfigError("[sparse] anchor_frames >= 0, point_window_frames >= 1 and min_points >= 1 are required")
+    resolve_up(sc.up_axis)
+    return sc
+
+
+__all__ = ["SparseConfig", "sparse_config", "resolve_up", "UP_AXES"]

@@ -1,0 +1,304 @@
+"""The EgoTrack3D-Sparse tracker (Sec. 3.2).
+
+On top of the dense tracker (:class:`~egograph.tracking.tracker.Tracker`):
+
+- **hard association**: a detection carrying a dynamic-mask anchor id whose
+  anchor is bound to a live track is assigned to that track before the
+  geometric assignment; the rest go through Eq. 4 (Hungarian);
+- **Eq. 4 on boxes**: the Chamfer term is taken on the boxes' corners and
+  centres (``chamfer_on = "corners"``), which sparse points cannot give
+  stably, or on the selected points;
+- **confidence-weighted box interpolation** (:func:`interpolate_box`): a
+  static track's box is the running confidence-weighted mean of its
+  detections' boxes (centre, extent, yaw about gravity); a dynamic track takes
+  the current prediction. In the graph modes the same confidences weight the
+  factors (``Observation.weight``);
+- **duplicate merging** by 3D box IoU and appearance similarity
+  (:func:`merge_duplicates`), never between tracks bound to distinct active
+  dynamic-mask anchors, nor between tracks seen as separate detections of one
+  frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from egograph.config import Config
+from egograph.frontend.boxes import canonicalize_box, gravity_aligned_canonical
+from egograph.observations import Detection, Merge
+from egograph.sparse.config import resolve_up, sparse_config
+from egograph.sparse.lifting import up_basis
+from egograph.tracking.association import AssociationResult, ObjectSet, associate, candidate_pairs, cosine_similarity
+from egograph.tracking.chamfer import SampledCloud
+from egograph.tracking.iou import iou_3d_batch
+from egograph.tracking.merging import co_observed
+from egograph.tracking.track import Track, blend_embedding
+from egograph.tracking.voxels import bounded_downsample
+from egograph.tracking.tracker import Tracker
+from egograph.types import OrientedBox
+
+
+def _yaw(R: np.ndarray, B: np.ndarray) -> float:
+    a = B.T @ R[:, 0]
+    return float(np.arctan2(a[1], a[0]))
+
+
+def interpolate_box(a: OrientedBox, w_a: float, b: OrientedBox, w_b: float, up: np.ndarray) -> OrientedBox:
+    """Confidence-weighted interpolation of two gravity-aligned boxes, ``b``
+    already canonicalised against ``a``'s axes: with ``s = w_b / (w_a + w_b)``,
+
+    ``c = (1 - s) c_a + s c_b``,  ``e = (1 - s) e_a + s e_b``,
+    ``yaw = yaw_a + s wrap(yaw_b - yaw_a)``  (about ``up``).
+    """
+    s = float(w_b) / max(float(w_a) + float(w_b), 1e-12)
+    B = up_basis(up)
+    ya, yb = _yaw(np.asarray(a.rotation), B), _yaw(np.asarray(b.rotation), B)
+    d = (yb - ya + np.pi) % (2 * np.pi) - np.pi
+    y = ya + s * d
+    Rz = np.array([[np.cos(y), -np.sin(y), 0.0], [np.sin(y), np.cos(y), 0.0], [0.0, 0.0, 1.0]])
+    return OrientedBox(
+        center=(1 - s) * np.asarray(a.center) + s * np.asarray(b.center),
+        rotation=B @ Rz,
+        extent=(1 - s) * np.asarray(a.extent) + s * np.asarray(b.extent),
+    )
+
+
+def box_cloud(box: OrientedBox) -> np.ndarray:
+    """(9, 3): the eight corners and the centre (the Chamfer "cloud" of a box)."""
+    return np.vstack([box.corners(), np.asarray(box.center)[None]])
+
+
+class SparseTrack(Track):
+    """A track whose box is the fused (confidence-weighted) box of its
+    detections, not BOX_PCA of its points; ``points`` are the selected sparse
+    points (for the PLY output)."""
+
+    def __init__(self, track_id: int, detection: Detection, frame_index: int, *, voxel_size: float,
+                 max_points: int, up: np.ndarray, max_weight: float, chamfer_on: str = "corners"):
+        self.up = np.asarray(up, dtype=np.float64)
+        self.max_weight = float(max_weight)
+        self.chamfer_on = chamfer_on
+        self.fused = gravity_aligned_canonical(detection.box, self.up)
+        self.fused_weight = max(float(detection.confidence), 1e-6)
+        self.anchor_ids: set[int] = set()
+        super().__init__(track_id, detection, frame_index, voxel_size, max_points, 0.0, 0.005)
+        self.R_ref = self.fused.rotation
+
+    def _set_points(self, points: np.ndarray, frame_index: int) -> None:
+        P, size = bounded_downsample(np.asarray(points, dtype=np.float64), self.voxel_size, self.max_points)
+        self.points, self.voxel_size = P, size
+        self.pca_box = self.fused
+        self.R_ref = self.fused.rotation
+        self._pca_stamp = int(frame_index)
+        self._cloud = None
+        self._cloud_n = -1
+        self._voxels = None
+        self.centroid = np.asarray(self.fused.center, dtype=np.float64)
+        self.radius = float(np.linalg.norm(self.fused.extent)) / 2.0
+
+    def cloud(self, samples: int) -> SampledCloud:
+        if self.chamfer_on == "points":
+            return super().cloud(samples)
+        return SampledCloud(box_cloud(self.box), samples)  # 9 points: cheaper than keeping it fresh
+
+    def absorb(self, det: Detection, frame_index: int, alpha: float, hold: int) -> None:
+        """Static: ``o_i <- interpolate(o_i, W_i, o_j, c_j)``, ``W_i <- min(W_i + c_j, W_max)``,
+        points united; dynamic (held moving flag): ``o_i <- o_j``, ``W_i <- c_j``,
+        points replaced (Eq. 5's case split on boxes)."""
+        if det.moving:
+            self.moving_frames.append(int(frame_index))
+        static = not self.is_moving(frame_index, hold)
+        box = canonicalize_box(det.box, self.R_ref)
+        w = max(float(det.confidence), 1e-6)
+        if static:
+            self.fused = interpolate_box(self.fused, self.fused_weight, box, w, self.up)
+            self.fused_weight = min(self.fused_weight + w, self.max_weight)
+            P = np.concatenate([self.points, det.points], axis=0)
+        else:
+            self.fused = interpolate_box(box, 1.0, box, 0.0, self.up)  # the prediction, gravity aligned
+            self.fused_weight = w
+            P = np.asarray(det.points, dtype=np.float64)
+        self._set_points(P, frame_index)
+        self.embedding = blend_embedding(self.embedding, det.embedding, alpha)
+        self.last_seen = max(self.last_seen, int(frame_index))
+        self.seen_frames.add(int(frame_index))
+        self.num_updates += 1
+        self._count_mask(det)
+
+    def absorb_track(self, other: "Track", merge: Merge) -> None:
+        if isinstance(other, SparseTrack):
+            ob = canonicalize_box(other.fused, self.R_ref)
+            self.fused = interpolate_box(self.fused, self.fused_weight, ob, other.fused_weight, self.up)
+            self.fused_weight = min(self.fused_weight + other.fused_weight, self.max_weight)
+            self.anchor_ids |= other.anchor_ids
+        super().absorb_track(other, merge)
+
+
+def merge_duplicates(
+    tracks: dict[int, Track],
+    dirty: set[int],
+    iou_threshold: float,
+    similarity_threshold: float,
+    frame_index: int,
+    protected=None,
+) -> list[Merge]:
+    """Merge duplicate tracks around the ``dirty`` ones, in place: pairs whose 3D
+    box IoU exceeds ``iou_threshold`` and whose appearance cosine similarity
+    exceeds ``similarity_threshold`` (when both have embeddings), that were
+    never separate detections of one frame and that ``protected(a, b)`` does
+    not shield. Best IoU first; a track takes part in one merge per call; the
+    older track (smaller id) is kept."""
+    dirty = {i for i in dirty if i in tracks}
+    if not dirty or len(tracks) < 2:
+        return []
+    ids = sorted(tracks)
+    boxes = [tracks[i].box for i in ids]
+    C = np.array([b.center for b in boxes])
+    Rr = np.array([b.rotation for b in boxes])
+    E = np.array([b.extent for b in boxes])
+    rad = np.linalg.norm(E, axis=1) / 2.0
+    tree = cKDTree(C)
+    pos = {t: k for k, t in enumerate(ids)}
+    pairs = set()
+    for t in sorted(dirty):
+        k = pos[t]
+        for m in tree.query_ball_point(C[k], r=rad[k] + rad.max()):
+            if m != k and np.linalg.norm(C[k] - C[m]) < rad[k] + rad[m]:
+                pairs.add((min(k, m), max(k, m)))
+    if not pairs:
+        return []
+    P = np.array(sorted(pairs), dtype=np.intp)
+    iou = iou_3d_batch(C[P[:, 0]], Rr[P[:, 0]], E[P[:, 0]], C[P[:, 1]], Rr[P[:, 1]], E[P[:, 1]])
+    merges: list[Merge] = []
+    used: set[int] = set()
+    for q in np.argsort(-iou, kind="stable"):
+        if iou[q] <= iou_threshold:
+            break
+        ia, ib = ids[P[q, 0]], ids[P[q, 1]]
+        if ia in used or ib in used:
+            continue
+        a, b = tracks[ia], tracks[ib]
+        if a.embedding is not None and b.embedding is not None:
+            if float(cosine_similarity(a.embedding[None], b.embedding[None]).ravel()[0]) <= similarity_threshold:
+                continue
+        if co_observed(a, b) or (protected is not None and protected(ia, ib)):
+            continue
+        m = Merge(kept_id=ia, removed_id=ib, frame_index=int(frame_index), overlap=float(iou[q]))
+        a.absorb_track(b, m)
+        del tracks[ib]
+        used.update((ia, ib))
+        merges.append(m)
+    return merges
+
+
+class SparseTracker(Tracker):
+    """The sparse variant's tracker (module docstring). ``meta`` resolves ``up_axis = "auto"``."""
+
+    name = "egotrack3d-sparse"
+
+    def __init__(self, cfg: Config, meta: dict | None = None):
+        super().__init__(cfg)
+        self.sc = sparse_config(cfg)
+        self.up = resolve_up(self.sc.up_axis, meta)
+        self.anchor_track: dict[int, int] = {}  # anchor id -> track id
+        self.anchor_seen: dict[int, int] = {}  # anchor id -> last frame a detection carried it
+        self._frame = -1
+        self.num_hard = 0  # hard associations made so far
+
+    def _new_track(self, det: Detection, frame_index: int) -> Track:
+        t = SparseTrack(self._next_id, det, frame_index, voxel_size=self.cfg.lifting.voxel_size_m,
+                        max_points=self.cfg.tracker.max_points_per_track, up=self.up,
+                        max_weight=self.sc.max_fused_weight, chamfer_on=self.sc.chamfer_on)
+        self._next_id += 1
+        self._bind(t, det, frame_index)
+        return t
+
+    def _update_track(self, track: Track, det: Detection, frame_index: int) -> None:
+        super()._update_track(track, det, frame_index)
+        self._bind(track, det, frame_index)
+
+    def _bind(self, track: Track, det: Detection, frame_index: int) -> None:
+        a = int(getattr(det, "anchor_id", -1))
+        if a >= 0:
+            self.anchor_track[a] = track.track_id
+            self.anchor_seen[a] = int(frame_index)
+            if isinstance(track, SparseTrack):
+                track.anchor_ids.add(a)
+
+    def active_anchors(self, track_id: int) -> set[int]:
+        """Anchors bound to ``track_id`` that a detection carried within the last ``anchor_frames`` frames."""
+        K = self.sc.anchor_frames
+        return {a for a, t in self.anchor_track.items()
+                if self.resolve(t) == track_id and self._frame - self.anchor_seen.get(a, -10**9) <= K}
+
+    def protected(self, a: int, b: int) -> bool:
+        """Distinct dynamic-mask identities: both tracks hold active anchors, and not the same."""
+        A, B = self.active_anchors(a), self.active_anchors(b)
+        return bool(A) and bool(B) and A.isdisjoint(B)
+
+    def _geometric(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
+        ac = self.cfg.association
+        n = ac.chamfer_samples
+        corners = self.sc.chamfer_on == "corners"
+        dclouds = [SampledCloud(box_cloud(d.box) if corners else d.points, n) for d in dets]
+        dsets = ObjectSet.build([d.box for d in dets], dclouds, [d.embedding for d in dets])
+        nt, nd = len(ids), len(dets)
+        nothing = AssociationResult(np.zeros((0, 2), dtype=np.intp), np.zeros(0), np.arange(nt), np.arange(nd))
+        if nt == 0 or nd == 0:
+            return nothing
+        tracks = [self.tracks[i] for i in ids]
+        centers = np.array([t.box.center for t in tracks])
+        radii = np.array([t.bounding_radius for t in tracks])
+        pairs = candidate_pairs(centers, radii, dsets.centers, dsets.radii, ac.gate_center_m)
+        sub = np.unique(pairs[:, 0])
+        if len(sub) == 0:
+            return nothing
+        st = [tracks[k] for k in sub]
+        tsets = ObjectSet.build([t.box for t in st], [t.cloud(n) for t in st], [t.embedding for t in st])
+        r = associate(tsets, dsets, ac)
+        matches = r.matches.copy()
+        matches[:, 0] = sub[matches[:, 0]]
+        return AssociationResult(matches, r.match_costs, np.setdiff1d(np.arange(nt), matches[:, 0]),
+                                 r.unmatched_detections, r.num_candidates, r.num_costed)
+
+    def hard_pairs(self, ids: list[int], dets: list[Detection]) -> list[tuple[int, int]]:
+        """(track index, detection index) pairs fixed by anchors, one per track and detection."""
+        pos = {t: k for k, t in enumerate(ids)}
+        out, used = [], set()
+        for j, d in enumerate(dets):
+            a = int(getattr(d, "anchor_id", -1))
+            if a < 0 or a not in self.anchor_track:
+                continue
+            t = self.resolve(self.anchor_track[a])
+            if t in pos and t not in used:
+                out.append((pos[t], j))
+                used.add(t)
+        return out
+
+    def _associate(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
+        """Hard association by anchors first, then Eq. 4 on what is left."""
+        hard = self.hard_pairs(ids, dets) if self.sc.anchoring else []
+        self.num_hard += len(hard)
+        ht = {i for i, _ in hard}
+        hd = {j for _, j in hard}
+        rest_t = [k for k in range(len(ids)) if k not in ht]
+        rest_d = [j for j in range(len(dets)) if j not in hd]
+        r = self._geometric([ids[k] for k in rest_t], [dets[j] for j in rest_d])
+        geo = [(rest_t[a], rest_d[b]) for a, b in r.matches]
+        matches = np.array(sorted(hard + geo, key=lambda p: p[1]), dtype=np.intp).reshape(-1, 2)
+        costs = np.zeros(len(matches))
+        mt = set(matches[:, 0].tolist())
+        md = set(matches[:, 1].tolist())
+        return AssociationResult(
+            matches, costs, np.array([k for k in range(len(ids)) if k not in mt], dtype=np.intp),
+            np.array([j for j in range(len(dets)) if j not in md], dtype=np.intp), r.num_candidates, r.num_costed,
+        )
+
+    def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
+        return merge_duplicates(self.tracks, dirty, self.sc.merge_iou, self.sc.merge_similarity, frame_index,
+                                self.protected if self.sc.anchoring else None)
+
+    def step(self, frame, detections):
+        self._frame = int(frame.index)
+        return super().step(frame, detections)
