@@ -13,44 +13,44 @@ from egograph.frontend.pointtrack import CoTracker3Tracker, LKTracker, make_poin
 from test_frontend_scene import INTR, Plane, render, texture
 
 
-def _line(step: np.ndarray, L: int = 10) -> np.ndarray:
+def _line(step: np.ndarray, L: int = 11) -> np.ndarray:
     return np.cumsum(np.vstack([np.zeros(3), np.tile(step, (L - 1, 1))]), axis=0)
 
 
 def test_point_scores_constant_velocity():
     P = _line(np.array([0.02, 0.0, 0.0]))[:, None, :]
-    m, d, ok = point_motion_scores(P, window=10)
-    assert ok[0] and np.isclose(m[0], 9 * 0.02)
+    m, d, ok = point_motion_scores(P, steps=10)
+    assert ok[0] and np.isclose(m[0], 10 * 0.02)
     np.testing.assert_allclose(d[0], [1.0, 0.0, 0.0])
 
 
 def test_point_scores_back_and_forth():
-    x = np.array([0, 1, 0, 1, 0, 1, 0, 1, 0, 1], float) * 0.01  # 5 steps +x, 4 steps -x
-    P = np.stack([x, np.zeros(10), np.zeros(10)], axis=1)[:, None, :]
-    m, d, _ = point_motion_scores(P, window=10)
-    assert np.isclose(m[0], 0.09)
-    np.testing.assert_allclose(d[0], [1 / 9, 0.0, 0.0])
+    x = np.array([0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1], float) * 0.01  # 6 steps +x, 5 steps -x
+    P = np.stack([x, np.zeros(12), np.zeros(12)], axis=1)[:, None, :]
+    m, d, _ = point_motion_scores(P, steps=11)
+    assert np.isclose(m[0], 0.11)
+    np.testing.assert_allclose(d[0], [1 / 11, 0.0, 0.0])
 
 
 def test_point_scores_missing_steps_and_slips():
     P = _line(np.array([0.0, 0.03, 0.04]))  # 0.05 m per step
     P_gap = P.copy()
-    P_gap[5] = np.nan  # steps 4->5 and 5->6 invalid: 7 valid steps, mean scaled to 9
+    P_gap[5] = np.nan  # steps 4->5 and 5->6 invalid: 8 valid steps, mean scaled to 10
     P_slip = P.copy()
     P_slip[7:] += np.array([0.0, 0.0, 0.5])  # a 0.54 m jump at step 6->7 is a slip
     P_short = np.full_like(P, np.nan)
     P_short[:3] = P[:3]  # only 2 valid steps
-    m, d, ok = point_motion_scores(np.stack([P_gap, P_slip, P_short], axis=1), window=10,
+    m, d, ok = point_motion_scores(np.stack([P_gap, P_slip, P_short], axis=1), steps=10,
                                    min_valid_steps=3, max_step=0.15)
-    np.testing.assert_allclose(m[:2], [0.45, 0.45])
+    np.testing.assert_allclose(m[:2], [0.5, 0.5])
     np.testing.assert_allclose(d[:2], [[0.0, 0.6, 0.8]] * 2)
     assert list(ok) == [True, True, False] and m[2] == 0.0
 
 
 def test_random_jitter_has_low_direction_score():
     rng = np.random.default_rng(3)
-    P = np.cumsum(rng.normal(0.0, 0.02, (10, 400, 3)), axis=0)
-    m, d, ok = point_motion_scores(P, window=10)
+    P = np.cumsum(rng.normal(0.0, 0.02, (11, 400, 3)), axis=0)
+    m, d, ok = point_motion_scores(P, steps=10)
     scores = mask_motion_scores(m, d, np.full(400, 4), tau_m=0.1, tau_d=0.1)
     s = scores[4]
     assert s.m > 0.2  # the points move a lot ...
@@ -106,14 +106,14 @@ def test_static_scene_with_moving_camera_scores_zero(mode):
 
 @pytest.mark.parametrize("mode", ["causal", "lookahead"])
 def test_translating_object_scores_hand_computed_motion(mode):
-    # the card moves 0.02 m per frame: m = 9 steps x 0.02 m = 0.18 m, d = (1, 0, 0); the camera moves too
+    # the card moves 0.02 m per frame: m = 10 steps x 0.02 m = 0.2 m, d = (1, 0, 0); the camera moves too
     res, _, _ = _run(mode, (0.02, 0.0), (0.01, 0.005, 0.0))
-    frames = range(9, 14) if mode == "causal" else range(0, 5)  # full windows
+    frames = range(10, 14) if mode == "causal" else range(0, 4)  # full windows
     for frame, scores in res:
         if frame.index not in frames:
             continue
         card, wall = scores[2], scores[1]
-        assert card.moving and abs(card.m - 0.18) < 0.018 and card.d_norm > 0.9, (frame.index, card)
+        assert card.moving and abs(card.m - 0.2) < 0.02 and card.d_norm > 0.9, (frame.index, card)
         assert not wall.moving and wall.m < 0.02
 
 
@@ -121,7 +121,7 @@ def test_ready_frames_per_mode():
     res, ready_at, tail = _run("causal", (0.0, 0.0), (0.0, 0.0, 0.0), n=5)
     assert ready_at == [[0], [1], [2], [3], [4]] and tail == []
     res, ready_at, tail = _run("lookahead", (0.0, 0.0), (0.0, 0.0, 0.0), n=12)
-    assert ready_at == [[]] * 9 + [[0], [1], [2]] and tail == list(range(3, 12))
+    assert ready_at == [[]] * 10 + [[0], [1]] and tail == list(range(2, 12))
     assert [f.index for f, _ in res] == list(range(12))
 
 
@@ -152,7 +152,7 @@ def test_cotracker_checkpoint_errors(tmp_path):
         CoTracker3Tracker(tmp_path / "nope.pth")
     with pytest.raises(ConfigError, match="cotracker_checkpoint is empty"):
         make_point_tracker(MotionConfig(tracker="cotracker3"))
-    with pytest.raises(ConfigError, match='"lk" or "cotracker3"'):
+    with pytest.raises(ConfigError, match='"lk", "dis" or "cotracker3"'):
         make_point_tracker(MotionConfig(tracker="raft"))
     with pytest.raises(ConfigError, match="motion.mode"):
         MotionDetector(MotionConfig(mode="future"), INTR)
@@ -175,8 +175,8 @@ def test_window_tracker_path_matches_expected_motion():
     md = MotionDetector(MotionConfig(mode="lookahead", **CFG), INTR, tr)
     planes = _planes((0.02, 0.0))
     res = []
-    for t in range(10):
+    for t in range(11):
         res += md.push(render(planes, np.zeros(3), t))
     (frame, scores), = res
     assert tr.calls == 1 and frame.index == 0
-    assert scores[2].moving and abs(scores[2].m - 0.18) < 0.018
+    assert scores[2].moving and abs(scores[2].m - 0.2) < 0.02

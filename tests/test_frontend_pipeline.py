@@ -60,8 +60,8 @@ def test_frontend_yields_every_frame_in_order_with_timings(mode):
         # the card: 0.3 x 0.24 m at 0.6 m depth, moving +x 0.02 m per frame from x0 = -0.15
         np.testing.assert_allclose(card.box.center, [0.02 * frame.index, 0.0, 0.6], atol=0.01)
         np.testing.assert_allclose(np.sort(card.box.extent)[::-1][:2], [0.3, 0.24], atol=0.02)
-        if (mode == "causal" and frame.index >= 9) or (mode == "lookahead" and frame.index <= 2):
-            assert card.moving and abs(card.motion_score - 0.18) < 0.018
+        if (mode == "causal" and frame.index >= 10) or (mode == "lookahead" and frame.index <= 1):
+            assert card.moving and abs(card.motion_score - 0.2) < 0.02
             assert not wall.moving and not by_id[3].moving
     assert seen == list(range(12))
 

@@ -2,7 +2,7 @@
 
 ``FrontEnd(cfg, intrinsics).process(frames)`` yields ``(frame, detections)``
 in frame order. With ``motion.mode = "lookahead"`` a frame's motion scores
-need the next ``Dt - 1`` frames, so the front end holds frames back and
+need the next ``Dt`` frames, so the front end holds frames back and
 yields each one as soon as it is scored (the rest at the end of the input).
 
 After each yield, :attr:`FrontEnd.last_timings_ms` holds the per-stage times

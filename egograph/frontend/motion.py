@@ -5,7 +5,7 @@ frames; each tracked point is lifted to the WORLD frame at every frame of the
 window (its depth and that frame's camera pose, Eq. 3), so the camera's own
 motion cancels and only object motion remains. Per point (Eq. 1)::
 
-    m_{n,t} = sum_{i=2}^{Dt} ||Delta p_{n,t,i}||,   d_{n,t} = 1/(Dt-1) sum_{i=2}^{Dt} Delta p_{n,t,i} / ||Delta p_{n,t,i}||
+    m_{n,t} = sum_i ||Delta p_{n,t,i}||,   d_{n,t} = mean_i Delta p_{n,t,i} / ||Delta p_{n,t,i}||
 
 and per mask M_j (Eq. 2) the means of m and d over the points in the mask at
 the scored frame. The mask is moving iff ``m >= tau_m`` and ``|d| >= tau_d``.
@@ -15,9 +15,14 @@ frame count.
 Two windows (``motion.mode``):
 
 * ``lookahead`` (the paper, offline): frame ``t`` is scored on frames
-  ``t .. t+Dt-1``; its score is ready when frame ``t+Dt-1`` arrives.
-* ``causal`` (online): frame ``t`` is scored on frames ``t-Dt+1 .. t``, ready
+  ``t .. t+Dt`` (``Dt`` displacements); its score is ready when frame ``t+Dt``
+  arrives.
+* ``causal`` (online): frame ``t`` is scored on frames ``t-Dt .. t``, ready
   at once.
+
+(Eq. 1 as printed sums ``Dt - 1`` displacements of a ``Dt``-point trajectory;
+egograph uses ``Dt`` displacements so that the window matches the evaluation's
+"moves within the next ``Dt`` frames".)
 
 With an :class:`~egograph.frontend.pointtrack.IncrementalPointTracker` (LK)
 the detector keeps persistent point chains on the grid: each frame advances
@@ -57,17 +62,17 @@ NO_MOTION = MotionScore(0.0, 0.0, 0, False)
 
 
 def point_motion_scores(
-    P: np.ndarray, window: int, min_valid_steps: int = 1, max_step: float = np.inf
+    P: np.ndarray, steps: int, min_valid_steps: int = 1, max_step: float = np.inf
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq. 1 for ``K`` points from their world trajectories ``P`` (L, K, 3)
     (``p_{n,t,i}``, ``i = 1..L``; NaN where a point is lost or has no depth).
 
     A displacement ``Delta p_{n,t,i} = p_i - p_{i-1}`` is valid when both ends
     are finite and it is not longer than ``max_step`` (longer steps are 2D
-    tracking slips across a depth edge, not motion). ``m`` is the sum of ``||Delta p||`` over the ``Dt - 1`` steps of
-    the window (``window = Dt``): when some steps are missing (point lost for a
-    while, window cut at the start or end of the sequence) the mean valid step
-    is scaled to ``Dt - 1`` steps, which equals Eq. 1 when all are valid. ``d``
+    tracking slips across a depth edge, not motion). ``m`` is the sum of ``||Delta p||`` over the ``steps`` displacements
+    of the window: when some are missing (point lost for a while, window cut at
+    the start or end of the sequence) the mean valid step is scaled to
+    ``steps`` displacements, which equals Eq. 1 when all are valid. ``d``
     is the mean unit displacement over the valid steps (a zero displacement
     contributes a zero vector). Points with fewer than ``min_valid_steps``
     valid steps are marked invalid.
@@ -90,7 +95,7 @@ def point_motion_scores(
     unit = dp / np.where(norm > 0, norm, 1.0)[..., None]
     n_ok = ok.sum(axis=0)
     denom = np.maximum(n_ok, 1)
-    m = (max(window, 2) - 1) * norm.sum(axis=0) / denom
+    m = max(int(steps), 1) * norm.sum(axis=0) / denom
     d = unit.sum(axis=0) / denom[:, None]
     valid = n_ok >= max(int(min_valid_steps), 1)
     return np.where(valid, m, 0.0), np.where(valid[:, None], d, 0.0), valid
@@ -154,7 +159,7 @@ class MotionDetector:
     ``{mask id: MotionScore}`` for the masks of that frame that hold tracked
     points (masks without points are absent: treat as :data:`NO_MOTION`):
     in ``causal`` mode the pushed frame at once; in ``lookahead`` mode frame
-    ``t - Dt + 1`` when frame ``t`` arrives. ``flush()`` scores the frames still
+    ``t - Dt`` when frame ``t`` arrives. ``flush()`` scores the frames still
     waiting at the end of the sequence (on shorter windows).
     """
 
@@ -232,6 +237,19 @@ class MotionDetector:
         empty = np.zeros(0, np.int64)
         return _Rec(frame, _gray(frame.rgb), depth, owner, empty, np.zeros((0, 2), np.float32), np.zeros((0, 3)))
 
+    def _reproject(self, P: np.ndarray, xy: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
+        """Where world points ``P`` appear in a camera at ``T_world_camera`` if
+        they are static: the tracker's first guess, so a fast head turn does
+        not throw 2D tracking off. Points without depth keep ``xy``."""
+        T = np.linalg.inv(T_world_camera)
+        Xc = P @ T[:3, :3].T + T[:3, 3]
+        K = self.intrinsics
+        with np.errstate(invalid="ignore", divide="ignore"):
+            z = Xc[:, 2]
+            uv = np.stack([K.fx * Xc[:, 0] / z + K.cx, K.fy * Xc[:, 1] / z + K.cy], axis=1)
+            good = np.isfinite(uv).all(axis=1) & (z > 1e-6)
+        return np.where(good[:, None], uv, xy).astype(np.float32)
+
     def _advance_chains(self, rec: _Rec) -> None:
         """Incremental mode: move the previous frame's chains into ``rec``,
         drop duplicates per grid cell (the oldest chain wins), drop chains
@@ -240,7 +258,8 @@ class MotionDetector:
         xy = np.zeros((0, 2), np.float32)
         if self._recs and len(self._recs[-1].ids):
             prev = self._recs[-1]
-            xy1, ok = self.tracker.step(prev.gray, rec.gray, prev.xy)  # type: ignore[attr-defined]
+            guess = self._reproject(prev.P, prev.xy, rec.frame.T_world_camera)
+            xy1, ok = self.tracker.step(prev.gray, rec.gray, prev.xy, guess)  # type: ignore[attr-defined]
             ids, xy = prev.ids[ok], np.asarray(xy1, np.float32)[ok]
             if len(ids):
                 _, first = np.unique(self._cells(xy), return_index=True)  # ids ascending: first = oldest
@@ -310,14 +329,14 @@ class MotionDetector:
         if self.incremental:
             self._advance_chains(rec)
         self._recs.append(rec)
-        Dt = self.cfg.window
-        while len(self._recs) > Dt:
+        L = self.cfg.window + 1  # Dt displacements
+        while len(self._recs) > L:
             self._recs.popleft()
         recs = list(self._recs)
         if self.cfg.mode == "causal":
             return [self._score(recs, len(recs) - 1)]
         self._pending += 1
-        if len(recs) == Dt:
+        if len(recs) == L:
             self._pending -= 1
             return [self._score(recs, 0)]
         return []

@@ -37,7 +37,7 @@ class PointTracker(Protocol):
 @runtime_checkable
 class IncrementalPointTracker(PointTracker, Protocol):
     def step(
-        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray
+        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray, init_xy: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
@@ -64,21 +64,35 @@ class LKTracker:
         self.fb_threshold_px = float(fb_threshold_px)
         self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 
-    def _lk(self, a: np.ndarray, b: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _lk(self, a: np.ndarray, b: np.ndarray, p: np.ndarray, init: np.ndarray | None = None):
+        flags = 0
+        guess = None
+        if init is not None:
+            guess = np.ascontiguousarray(init.reshape(-1, 1, 2), np.float32)
+            flags = cv2.OPTFLOW_USE_INITIAL_FLOW
         q, st, _ = cv2.calcOpticalFlowPyrLK(
-            a, b, p.reshape(-1, 1, 2), None, winSize=self.win, maxLevel=self.max_level, criteria=self._criteria
+            a, b, p.reshape(-1, 1, 2), guess, winSize=self.win, maxLevel=self.max_level,
+            criteria=self._criteria, flags=flags,
         )
         return q.reshape(-1, 2), st.reshape(-1).astype(bool)
 
-    def step(self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray, init_xy: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Advance points ``xy`` (K, 2) from ``prev_gray`` to ``next_gray``:
-        ``(xy_next (K, 2) float32, ok (K,) bool)``."""
+        ``(xy_next (K, 2) float32, ok (K,) bool)``. ``init_xy`` (K, 2) is an
+        optional first guess of the new positions (e.g. the points reprojected
+        with the new camera pose), which lets LK follow fast camera rotations."""
         p0 = np.ascontiguousarray(np.asarray(xy, dtype=np.float32).reshape(-1, 2))
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         a, b = _as_gray_u8(prev_gray), _as_gray_u8(next_gray)
-        p1, st1 = self._lk(a, b, p0)
-        p0b, st2 = self._lk(b, a, p1)
+        init = None
+        if init_xy is not None:
+            init = np.asarray(init_xy, np.float32).reshape(-1, 2)
+            init = np.where(np.isfinite(init), init, p0)
+        p1, st1 = self._lk(a, b, p0, init)
+        p0b, st2 = self._lk(b, a, p1, p0)
         fb = np.linalg.norm(p0b - p0, axis=1)
         h, w = b.shape[:2]
         inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
@@ -140,7 +154,9 @@ class DISFlowTracker:
         my = np.ascontiguousarray(xy[:, 1].reshape(-1, 1), np.float32)
         return cv2.remap(flow, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 2)
 
-    def step(self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def step(
+        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray, init_xy: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         p0 = np.asarray(xy, dtype=np.float32).reshape(-1, 2)
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
