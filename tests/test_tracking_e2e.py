@@ -21,7 +21,9 @@ from egograph.tracking.tracker import Tracker
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("tiny") / "seq"
-    generate("tiny", seed=0, out=out, progress=False)
+    # seed 4: a sequence where partial views leave overlapping duplicates that Eq. 6 (tau = 0.3)
+    # resolves; the counts depend on the generator's output (re-check the seed if it changes)
+    generate("tiny", seed=4, out=out, progress=False)
     seq = open_sequence(out)
     cfg = Config()
     cfg.appearance.embedder = "histhog"  # no model download
