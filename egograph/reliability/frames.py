@@ -29,15 +29,15 @@ log = logging.getLogger("egograph.reliability")
 
 #: a camera step longer than this between consecutive frames is reported (metres)
 MAX_CAMERA_STEP_M = 1.0
-#: a camera rotation larger than this between consecutive frames is reported (radians)
-MAX_CAMERA_TURN_RAD = np.pi / 2
 
 
 def pose_jumps(T: np.ndarray, max_step_m: float = MAX_CAMERA_STEP_M,
-               max_turn_rad: float = MAX_CAMERA_TURN_RAD) -> list[tuple[int, float, float]]:
-    """Frames ``i`` whose camera moved more than ``max_step_m`` or turned more
-    than ``max_turn_rad`` since frame ``i - 1``: ``(i, step_m, turn_rad)``.
-    ``T`` is (N, 4, 4) ``T_world_camera``; vectorised over all frames."""
+               max_turn_rad: float | None = None) -> list[tuple[int, float, float]]:
+    """Frames ``i`` whose camera moved more than ``max_step_m`` (or, when
+    given, turned more than ``max_turn_rad``) since frame ``i - 1``:
+    ``(i, step_m, turn_rad)``. ``T`` is (N, 4, 4) ``T_world_camera``;
+    vectorised over all frames. (Fast head turns of ~100 deg between frames
+    occur in real and synthetic data, so by default only steps count.)"""
     T = np.asarray(T, dtype=np.float64)
     if len(T) < 2:
         return []
@@ -46,7 +46,7 @@ def pose_jumps(T: np.ndarray, max_step_m: float = MAX_CAMERA_STEP_M,
     tr = np.einsum("nji,nji->n", T[:-1, :3, :3], T[1:, :3, :3])
     turn = np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
     with np.errstate(invalid="ignore"):
-        bad = np.flatnonzero((step > max_step_m) | (turn > max_turn_rad))
+        bad = np.flatnonzero((step > max_step_m) | (turn > (np.inf if max_turn_rad is None else max_turn_rad)))
     return [(int(i) + 1, float(step[i]), float(turn[i])) for i in bad]
 
 
@@ -94,4 +94,4 @@ def read_frame(seq: Sequence, index: int) -> tuple[Frame | None, str | None]:
         return None, msg
 
 
-__all__ = ["preflight", "read_frame", "pose_jumps", "MAX_CAMERA_STEP_M", "MAX_CAMERA_TURN_RAD"]
+__all__ = ["preflight", "read_frame", "pose_jumps", "MAX_CAMERA_STEP_M"]
