@@ -64,13 +64,14 @@ def run_mode(mode: str, frames: int, seed: int) -> dict:
     est = make_estimator(mode, cfg)
     base = rss_mb()
     peak = base
-    times = []
+    times, cpu = [], []
     n_obs = 0
     for r in pb.results:
         n_obs += len(r.observations)
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         est.update(r)
         times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
         if r.frame_index % 50 == 0:
             peak = max(peak, rss_mb())
     mid_rss = rss_mb()
@@ -92,6 +93,8 @@ def run_mode(mode: str, frames: int, seed: int) -> dict:
         "median_ms": float(np.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "max_ms": float(ms.max()),
+        "cpu_median_ms": float(np.median(cpu) * 1e3),  # process CPU time: less sensitive to a loaded machine
+        "cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
         "first_half_median_ms": float(np.median(ms[: frames // 2])),
         "second_half_median_ms": float(np.median(ms[frames // 2 :])),
         "estimator_peak_mb": peak - base,
@@ -130,9 +133,11 @@ def main() -> int:
             print(p.stderr, file=sys.stderr)
             return p.returncode
         rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
-    print(f"{'mode':<12} {'median ms':>9} {'p95 ms':>7} {'max ms':>7} {'1st/2nd half med':>17} {'mem MB':>7} {'finalize s':>10}")
+    print(f"{'mode':<12} {'median ms':>9} {'p95 ms':>7} {'max ms':>7} {'cpu med/p95':>12} {'1st/2nd half med':>17} "
+          f"{'mem MB':>7} {'finalize s':>10}")
     for r in rows:
         print(f"{r['mode']:<12} {r['median_ms']:9.2f} {r['p95_ms']:7.2f} {r['max_ms']:7.1f} "
+              f"{r['cpu_median_ms']:6.2f}/{r['cpu_p95_ms']:<5.2f} "
               f"{r['first_half_median_ms']:8.2f}/{r['second_half_median_ms']:<8.2f} {r['estimator_peak_mb']:7.1f} "
               f"{r['finalize_s']:10.2f}")
     for r in rows:
