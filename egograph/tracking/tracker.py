@@ -37,6 +37,7 @@ from egograph.tracking.association import AssociationResult, ObjectSet, associat
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.merging import merge_tracks
 from egograph.tracking.track import Track
+from egograph.tracking.voxels import max_coordinate
 from egograph.types import Frame, OrientedBox
 
 try:  # the front end's noise model (egograph/frontend/noise.py) when present
@@ -75,13 +76,19 @@ def _detection_key(det: Detection) -> tuple:
     )
 
 
-def _check_detection(det: Detection, k: int, frame_index: int) -> None:
+def _check_detection(det: Detection, k: int, frame_index: int, max_abs: float | None = None) -> None:
     where = f"detection {k} (mask id {det.mask_id})"
     P = np.asarray(det.points)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
         raise InputError(f"{where}: points must be (N, 3) with N >= 1, got shape {P.shape}", frame=frame_index)
     if not np.all(np.isfinite(P)):
         raise InputError(f"{where}: points contain non-finite values", frame=frame_index)
+    if max_abs is not None and float(np.abs(P).max()) >= max_abs:
+        raise InputError(
+            f"{where}: points lie {float(np.abs(P).max()):.3g} m from the world origin, beyond the "
+            f"voxel grid's +-{max_abs:.3g} m (are the poses in metres?)",
+            frame=frame_index,
+        )
     b = det.box
     c, R, e = (np.asarray(x, dtype=np.float64) for x in (b.center, b.rotation, b.extent))
     if c.shape != (3,) or R.shape != (3, 3) or e.shape != (3,):
@@ -208,8 +215,9 @@ class Tracker:
         T = np.asarray(frame.T_world_camera, dtype=np.float64)
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
             raise InputError(f"camera pose must be a finite 4x4 matrix, got shape {T.shape}", frame=frame.index)
+        reach = max_coordinate(min(self.cfg.lifting.voxel_size_m, self.cfg.tracker.merge_voxel_size_m))
         for k, d in enumerate(detections):
-            _check_detection(d, k, frame.index)
+            _check_detection(d, k, frame.index, reach)
             if d.embedding is not None:
                 dim = int(np.asarray(d.embedding).size)
                 if self._embedding_dim is None:

@@ -10,6 +10,11 @@ _OFFSET = 1 << (_BITS - 1)
 _MASK = (1 << _BITS) - 1
 
 
+def max_coordinate(voxel_size: float) -> float:
+    """The largest |coordinate| (metres) the packed keys can hold at ``voxel_size``."""
+    return float(_OFFSET * voxel_size)
+
+
 def _cells(points: np.ndarray, voxel_size: float) -> np.ndarray:
     P = np.asarray(points, dtype=np.float64)
     if voxel_size <= 0:
