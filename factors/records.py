@@ -54,9 +54,27 @@ def noise_of(rec: FactorRecord, kernel=None):
     return diagonal(rec.sigmas, kernel if rec.robust else None)
 
 
-def to_factor(rec: FactorRecord, kernel=None):
+class NoiseCache:
+    """Shares one GTSAM noise model between records with identical sigmas
+    (batch graphs have tens of thousands of factors, mostly a few sigma sets)."""
+
+    def __init__(self, kernel=None) -> None:
+        self.kernel = kernel
+        self._models: dict = {}
+
+    def __call__(self, rec: FactorRecord):
+        if rec.covariance:
+            return noise_of(rec, self.kernel)
+        key = (rec.robust, np.asarray(rec.sigmas, dtype=np.float64).tobytes())
+        m = self._models.get(key)
+        if m is None:
+            m = self._models[key] = noise_of(rec, self.kernel)
+        return m
+
+
+def to_factor(rec: FactorRecord, kernel=None, noise_cache: NoiseCache | None = None):
     """The GTSAM factor of ``rec`` (``kernel``: the m-estimator for robust records)."""
-    noise = noise_of(rec, kernel)
+    noise = noise_cache(rec) if noise_cache is not None else noise_of(rec, kernel)
     pose = gtsam.Pose3(np.asarray(rec.measurement, dtype=np.float64))
     if len(rec.keys) == 1:
         return gtsam.PriorFactorPose3(rec.keys[0], pose, noise)

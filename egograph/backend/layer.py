@@ -459,15 +459,18 @@ def raw_records(layer: ObjectLayer, camera_key: Callable[[int], int] | None, cam
     """Per-observation records of a ``keep_raw`` layer (the offline batch):
     priors ``T_world_camera ∘ Z`` (``cameras`` overrides the input poses,
     e.g. with refined ones) or ``Between(camera_key(t), key, Z)``."""
-    out = []
-    for t, j, key, Z, T_wc, st, sr, w in layer.raw:
-        s = pose_sigmas(st, sr, w)
-        if camera_key is None:
-            Twc = T_wc if cameras is None else cameras[t]
-            out.append(FactorRecord("object_prior", (key,), Twc @ Z, s, True, t, j))
-        else:
-            out.append(FactorRecord("object_obs", (camera_key(t), key), Z, s, True, t, j))
-    return out
+    if not layer.raw:
+        return []
+    frames = np.array([r[0] for r in layer.raw])
+    Z = np.stack([r[3] for r in layer.raw])
+    sig = np.array([[r[5], r[6], r[7]] for r in layer.raw])
+    s = np.repeat(sig[:, [1, 0]] / np.sqrt(sig[:, 2:3]), 3, axis=1)  # [r r r t t t] / sqrt(w)
+    if camera_key is None:
+        Twc = np.stack([r[4] for r in layer.raw]) if cameras is None else np.asarray(cameras)[frames]
+        M = np.einsum("nij,njk->nik", Twc, Z)
+        return [FactorRecord("object_prior", (r[2],), M[i], s[i], True, r[0], r[1]) for i, r in enumerate(layer.raw)]
+    return [FactorRecord("object_obs", (camera_key(r[0]), r[2]), Z[i], s[i], True, r[0], r[1])
+            for i, r in enumerate(layer.raw)]
 
 
 __all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "raw_records"]

@@ -27,7 +27,7 @@ from egograph.config import Config
 from egograph.geometry import invert_pose
 from egograph.observations import FrameResult, ObjectEstimate
 from factors.noise import pose_sigmas, trajectory_noise
-from factors.records import FactorRecord, to_factor
+from factors.records import FactorRecord, NoiseCache, to_factor
 
 log = logging.getLogger("egograph.backend")
 
@@ -180,13 +180,15 @@ class OfflineEstimator:
         self.batch_records = recs
         layer = self.live.layer
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        cache = NoiseCache(layer.kernel)
         for r in recs:
-            graph.add(to_factor(r, layer.kernel))
+            graph.add(to_factor(r, layer.kernel, cache))
         for k, T in initial.items():
             values.insert(k, gtsam.Pose3(T))
         params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(50)
-        params.setRelativeErrorTol(1e-6)
+        # the online pass is a good start: a few iterations reach 1e-4 relative error
+        params.setMaxIterations(30)
+        params.setRelativeErrorTol(1e-4)
         try:
             opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
             result = opt.optimize()

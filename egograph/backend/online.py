@@ -21,6 +21,9 @@ def isam2_params(cfg) -> gtsam.ISAM2Params:
     p = gtsam.ISAM2Params()
     p.setRelinearizeThreshold(float(cfg.backend.relinearize_threshold))
     p.relinearizeSkip = 1
+    # check for relinearisation only in the cliques the new factors touch:
+    # objects are (mostly) independent, so a full check is O(map) per frame
+    p.enablePartialRelinearizationCheck = True
     return p
 
 
