@@ -116,6 +116,7 @@ class BackendConfig:
     covariances: bool = True
     slam_covariances_per_frame: int = 0  # online-slam: exact marginals per frame (stalest first); else conditional on cameras
     optimize_cameras_offline: bool = False
+    offline_relative_tol: float = 1e-4  # batch LM stops when the error drops by less than this fraction
 
 
 @dataclass

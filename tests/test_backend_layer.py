@@ -70,6 +70,7 @@ def test_layer_in_caller_vo_graph_matches_offline_batch():
     cfg = Config()
     cfg.backend.optimize_cameras_offline = True
     cfg.backend.slam_obs_every = 1
+    cfg.backend.offline_relative_tol = 1e-6
     est = make_estimator("offline", cfg)
     for r in pb.results:
         est.update(r)

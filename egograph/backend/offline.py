@@ -188,7 +188,7 @@ class OfflineEstimator:
         params = gtsam.LevenbergMarquardtParams()
         # the online pass is a good start: a few iterations reach 1e-4 relative error
         params.setMaxIterations(30)
-        params.setRelativeErrorTol(1e-4)
+        params.setRelativeErrorTol(float(self.cfg.backend.offline_relative_tol))
         try:
             opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
             result = opt.optimize()
