@@ -196,12 +196,13 @@ def _plot(res: dict, path: Path) -> None:
     ax[0].plot(objs, [r["association"]["median_ms"] for r in res["tracker_objects"]], "s-", label="association median")
     ax[0].plot(objs, [r["step"]["median_ms"] for r in res["tracker_objects"]], "s--", label="tracker step median")
     ax[0].set(xscale="log", yscale="log", xlabel="objects in the map", ylabel="ms per frame", title="cost vs objects")
+    ax[0].set_xticks(objs, [str(o) for o in objs])
     ax[0].legend(fontsize=8)
     for key, a, title in (("backend_length", ax[1], "back end (online) per frame"),
                           ("tracker_length", ax[2], "association per frame")):
         for r in res[key]:
             y = np.asarray(r["curve"])
-            w = max(len(y) // 100, 1)
+            w = max(len(y) // 25, 5)
             smooth = np.convolve(y, np.ones(w) / w, mode="valid")
             a.plot(np.arange(len(smooth)) + w // 2, smooth, label=f"{len(y)} frames")
         a.set(xlabel="frame", ylabel="ms (running mean)", title=title + f", {res[key][0]['objects']} objects")

@@ -113,3 +113,17 @@ def test_relative_paths_resolve_against_the_suite_file(tmp_path):
     seq = s.sequences[0]
     assert seq.kind == "path" and seq.path == tmp_path / "seqdir" and seq.name == "seqdir" and seq.max_frames == 7
     assert seq.cache_key() is None
+
+
+def test_configs_are_snapshotted_when_the_suite_loads(tmp_path):
+    base = tmp_path / "base.toml"
+    base.write_text('[pipeline]\nmode = "offline"\n[tracker]\nmerge_tau = 0.5\n')
+    p = tmp_path / "s.toml"
+    p.write_text('[suite]\nconfig = "base.toml"\n[[sequences]]\npreset = "tiny"\n'
+                 '[methods.m]\noverrides = { tracker.merge = false }\n')
+    m = load_suite(p).method("m")
+    base.write_text("[tracker]\nnot_a_key = 1\n")  # edited (even broken) while a benchmark runs
+    cfg = m.build_config()
+    assert (cfg.pipeline.mode, cfg.tracker.merge_tau, cfg.tracker.merge) == ("offline", 0.5, False)
+    cfg.tracker.merge_tau = 0.9  # a copy: the snapshot itself is unchanged
+    assert m.build_config().tracker.merge_tau == 0.5

@@ -244,12 +244,12 @@ def _thread_limits(workers: int) -> Iterator[None]:
                 os.environ[n] = v
 
 
-def _progress(total: int, enabled: bool, desc: str):
+def _progress(total: int, enabled: bool, desc: str, unit: str = "run"):
     if not enabled:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=desc, unit="run", dynamic_ncols=True)
+    return tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True)
 
 
 def _to_prepare(jobs: list[RunJob]) -> list[RunJob]:
@@ -291,7 +291,7 @@ def _run_local(jobs: list[RunJob], workers: int, progress: bool, mp_context: str
     with _thread_limits(workers), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         if prep:
             futs = {pool.submit(prepare_sequence, j.sequence, j.cache_dir): j for j in prep}
-            bar = _progress(len(futs), progress, "sequences")
+            bar = _progress(len(futs), progress, "sequences", unit="seq")
             for f in as_completed(futs):
                 j = futs[f]
                 try:

@@ -35,11 +35,12 @@ whose message starts with the suite file's path.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -103,19 +104,27 @@ class SequenceSpec:
 
 @dataclass(frozen=True)
 class MethodSpec:
-    """One row of the table: a config file and ``section.key`` overrides."""
+    """One row of the table: a config file and ``section.key`` overrides.
+
+    ``resolved`` is the config as resolved when the suite was loaded: every
+    run of a suite uses that snapshot, so editing the config files while a
+    benchmark runs cannot change (or break) its later runs."""
 
     name: str
     label: str
     config: Path | None
     overrides: tuple[tuple[str, Any], ...] = ()
+    resolved: Any = field(default=None, compare=False, repr=False)
 
     @property
     def override_dict(self) -> dict[str, Any]:
         return dict(self.overrides)
 
     def build_config(self):
-        """The method's fully resolved :class:`~egograph.config.Config`."""
+        """The method's fully resolved :class:`~egograph.config.Config` (a
+        copy of the load-time snapshot when there is one)."""
+        if self.resolved is not None:
+            return copy.deepcopy(self.resolved)
         from egograph.config import load_config
 
         return load_config(self.config, self.override_dict)
@@ -247,7 +256,7 @@ def _parse_method(ctx: _Ctx, name: str, table: Any, base_config: Path | None) ->
         check_config(cfg)
     except ConfigError as e:
         raise ctx.error(where, str(e)) from None
-    return spec
+    return replace(spec, resolved=cfg)
 
 
 def _parse_sequence(ctx: _Ctx, i: int, table: Any, method_names: list[str], presets: tuple[str, ...]) -> SequenceSpec:
