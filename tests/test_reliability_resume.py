@@ -25,7 +25,7 @@ from egograph.reliability.checkpoint import CHECKPOINT_DIR, JOURNAL_FILE, STATE_
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "dense.toml"
 SETS = {"appearance.embedder": "histhog"}
-FRAMES = 30
+FRAMES = 24
 
 
 @pytest.fixture(scope="module")

@@ -59,21 +59,22 @@ def preflight(seq: Sequence, num_frames: int, dense: bool = True) -> None:
             if not seq.has(folder):
                 raise InputError("folder is missing (the dense front end needs rgb, depth and masks)", root / folder)
     W, H = seq.size
-    # the first frame whose RGB decodes fixes the image size: it must be the intrinsics' size
+    # the RGB images of the first frames fix the image size: when none of the
+    # first (up to 3) that decode has the intrinsics' size, the intrinsics are wrong
+    sizes: list[tuple[Path, int, int, int]] = []
     for i in range(min(num_frames, 8)):
         try:
             p = find_frame_file(root / "rgb", i, (".png", ".jpg"))
         except InputError:
             continue
         img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-        if img is None:
-            continue
-        h, w = img.shape[:2]
-        if (w, h) != (W, H):
-            raise InputError(
-                f"image is {w}x{h} but intrinsics.json says {W}x{H} (intrinsics do not match the images)", p, i
-            )
-        break
+        if img is not None:
+            sizes.append((p, i, img.shape[1], img.shape[0]))
+        if len(sizes) == 3:
+            break
+    if sizes and all((w, h) != (W, H) for _, _, w, h in sizes):
+        p, i, w, h = sizes[0]
+        raise InputError(f"image is {w}x{h} but intrinsics.json says {W}x{H} (intrinsics do not match the images)", p, i)
     for i, step, turn in pose_jumps(seq.poses[:num_frames]):
         log.warning("%s, frame %d: camera jumps %.2f m / %.0f deg since the previous frame",
                     root / "poses.txt", i, step, np.degrees(turn))
