@@ -234,12 +234,19 @@ def run_sequence(
         backend_stats: dict = {}
         if estimator is not None:
             t0 = time.perf_counter()
-            final = estimator.finalize()
-            tracker.apply_estimates(final.objects)
-            if final.cameras is not None and all(i < len(final.cameras) for i in state.frames):
-                cameras = [np.asarray(final.cameras[i]) for i in state.frames]
-            if getattr(final, "per_frame", None):
-                writer.rewrite_tracks(_rederive(out, final))
+            try:
+                final = estimator.finalize()
+            except BACKEND_FAULTS as e:
+                msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+                log.error("back-end finalize failed, the map keeps the last online estimates: %s", msg)
+                state.backend_faults.append((-1, msg))
+                final = None
+            if final is not None:
+                tracker.apply_estimates(final.objects)
+                if final.cameras is not None and all(i < len(final.cameras) for i in state.frames):
+                    cameras = [np.asarray(final.cameras[i]) for i in state.frames]
+                if getattr(final, "per_frame", None):
+                    writer.rewrite_tracks(_rederive(out, final))
             backend_stats = dict(estimator.stats()) if hasattr(estimator, "stats") else {}
             backend_stats["finalize_ms"] = round((time.perf_counter() - t0) * 1e3, 3)
         if state.backend_faults:
