@@ -36,11 +36,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--size", default="320x240")
     ap.add_argument("--interactions", type=int, default=6, help="hand interactions per sequence")
     ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--sequences", default=",".join(SEQUENCES))
     a = ap.parse_args(argv)
     W, H = (int(v) for v in a.size.lower().split("x"))
     root = Path(__file__).resolve().parents[2]
     rows = []
-    for preset, seed in SEQUENCES.items():
+    for preset in a.sequences.split(","):
+        seed = SEQUENCES[preset]
         seq = a.out / "seq" / f"{preset}-{seed}-{a.frames}"
         if not (seq / "meta.json").is_file():
             generate(preset, seed, seq, frames=a.frames, size=(W, H), progress=False, interactions=a.interactions)
