@@ -75,9 +75,10 @@ def run_mode(mode: str, frames: int, seed: int) -> dict:
         if r.frame_index % 50 == 0:
             peak = max(peak, rss_mb())
     mid_rss = rss_mb()
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     fin = est.finalize()
     fin_s = time.perf_counter() - t
+    fin_cpu_s = time.process_time() - c
     if fin.per_frame is not None:  # what the pipeline does with it: read every frame
         t2 = time.perf_counter()
         n_est = sum(len(fin.per_frame[i]) for i in range(len(fin.per_frame)))
@@ -100,6 +101,7 @@ def run_mode(mode: str, frames: int, seed: int) -> dict:
         "estimator_peak_mb": peak - base,
         "rss_growth_during_pass_mb": mid_rss - base,
         "finalize_s": fin_s,
+        "finalize_cpu_s": fin_cpu_s,
         "problem_generation_s": gen_s,
         "stats": {k: v for k, v in est.stats().items() if not isinstance(v, dict)},
     }
@@ -142,7 +144,8 @@ def main() -> int:
               f"{r['finalize_s']:10.2f}")
     for r in rows:
         extra = f", APE {r['ape_input_m']:.3f} -> {r['ape_refined_m']:.3f} m" if "ape_input_m" in r else ""
-        print(f"{r['mode']}: {r['observations_per_frame']:.1f} obs/frame, object centre error median "
+        print(f"{r['mode']}: finalize CPU {r['finalize_cpu_s']:.2f} s, {r['observations_per_frame']:.1f} obs/frame, "
+              f"object centre error median "
               f"{r['object_centre_error_median_m'] * 100:.2f} cm{extra}")
     return 0
 
