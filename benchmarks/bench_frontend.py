@@ -1,13 +1,18 @@
 """Front-end speed: ms/frame per stage and end-to-end frames/s.
 
     python benchmarks/bench_frontend.py [--frames 200] [--size 512] [--seq PATH] [--profile]
+    python benchmarks/bench_frontend.py --motion-pr [--preset tabletop] [--frames 600] [--size 320]
 
 Generates the synthetic ``apartment`` preset (seed 0) at SIZE x SIZE once
 (cached under ``--cache``), then runs :class:`egograph.frontend.frontend.FrontEnd`
 over it with each embedder (``histhog``, then the learned ``mobilenetv2``)
 and prints the mean per-stage times (``FrontEnd.last_timings_ms``) and the
-wall-clock frames/s including frame loading. Targets on the 2-core
-reference machine: >= 15 frames/s without the learned embedder, >= 8 with it.
+wall-clock frames/s (frames decoded before the timed loop). Targets on the
+2-core reference machine: >= 15 frames/s without the learned embedder, >= 8
+with it.
+
+``--motion-pr`` instead prints motion-detection recall / precision against GT
+(:func:`egograph.frontend.motion_eval.motion_pr`) for both motion windows.
 """
 
 from __future__ import annotations
@@ -51,6 +56,24 @@ def run(seq_path: Path, embedder: str, tracker: str, mode: str, frames: int, pro
     return out
 
 
+def motion_figures(seq_path: Path, tracker: str) -> None:
+    from egograph.config import load_config
+    from egograph.frontend.frontend import FrontEnd
+    from egograph.frontend.motion_eval import motion_pr
+    from egograph.io.sequence import open_sequence
+
+    seq = open_sequence(seq_path)
+    gt = seq.ground_truth()
+    for mode in ("lookahead", "causal"):
+        cfg = load_config(None, {"appearance.embedder": "histhog", "motion.tracker": tracker, "motion.mode": mode})
+        fe = FrontEnd(cfg, seq.intrinsics)
+        pred = {}
+        for frame, dets in fe.process(seq.frames()):
+            for d in dets:
+                pred[(frame.index, d.mask_id)] = d.moving
+        print(f"{mode:<9} {motion_pr(pred, gt.frames).describe()}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
@@ -61,17 +84,22 @@ def main() -> None:
     ap.add_argument("--mode", default="causal", choices=["causal", "lookahead"])
     ap.add_argument("--embedders", default="histhog,mobilenetv2")
     ap.add_argument("--profile", action="store_true", help="print a pyinstrument profile of each run")
+    ap.add_argument("--preset", default="apartment")
+    ap.add_argument("--motion-pr", action="store_true", help="print motion recall/precision instead of timings")
     args = ap.parse_args()
 
     seq = args.seq
     if seq is None:
-        seq = args.cache / f"apartment_{args.size}_{args.frames}"
+        seq = args.cache / f"{args.preset}_{args.size}_{args.frames}"
         if not (seq / "poses.txt").is_file():
             from egograph.synth import generate
 
             t = time.perf_counter()
-            generate("apartment", 0, seq, frames=args.frames, size=(args.size, args.size), progress=False)
+            generate(args.preset, 0, seq, frames=args.frames, size=(args.size, args.size), progress=False)
             print(f"generated {seq} in {time.perf_counter() - t:.1f} s")
+    if args.motion_pr:
+        motion_figures(seq, args.tracker)
+        return
     print(f"sequence {seq}, {args.frames} frames, tracker {args.tracker}, mode {args.mode}")
     print(f"{'embedder':<12} {'mask_filter':>11} {'lifting':>8} {'motion':>8} {'appearance':>10} {'fps':>6} {'dets/frame':>10}")
     for emb in args.embedders.split(","):

@@ -199,13 +199,17 @@ class MotionDetector:
         return iy * N + ix
 
     def _sample(self, rec: _Rec, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest-pixel depth, world position (Eq. 3) and owning mask id of ``xy``."""
+        """Nearest-pixel depth, world position (Eq. 3) and owning mask id of
+        ``xy``. A point on a hand or off every mask has no world position (a
+        hand passing over a point drags it along: that is not object motion)."""
         H, W = rec.depth.shape
         c = np.clip(np.rint(xy[:, 0]).astype(np.int64), 0, W - 1)
         r = np.clip(np.rint(xy[:, 1]).astype(np.int64), 0, H - 1)
         d = rec.depth[r, c].astype(np.float64)
-        P = backproject(xy[:, 0], xy[:, 1], d, self.K_inv, rec.frame.T_world_camera)  # NaN depth -> NaN
-        return d, P, rec.owner_img[r, c]
+        owner = rec.owner_img[r, c]
+        d_lift = np.where(owner != 0, d, np.nan)
+        P = backproject(xy[:, 0], xy[:, 1], d_lift, self.K_inv, rec.frame.T_world_camera)  # NaN depth -> NaN
+        return d, P, owner
 
     def _eligible(self, d: np.ndarray, owner: np.ndarray) -> np.ndarray:
         lim = self.cfg.max_point_depth_m + self.cfg.seed_depth_margin_m

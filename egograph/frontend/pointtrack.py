@@ -82,17 +82,28 @@ class LKTracker:
         """Advance points ``xy`` (K, 2) from ``prev_gray`` to ``next_gray``:
         ``(xy_next (K, 2) float32, ok (K,) bool)``. ``init_xy`` (K, 2) is an
         optional first guess of the new positions (e.g. the points reprojected
-        with the new camera pose), which lets LK follow fast camera rotations."""
+        with the new camera pose), which lets LK follow fast camera rotations;
+        points that fail from the guess are retried from zero motion."""
         p0 = np.ascontiguousarray(np.asarray(xy, dtype=np.float32).reshape(-1, 2))
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         a, b = _as_gray_u8(prev_gray), _as_gray_u8(next_gray)
-        init = None
-        if init_xy is not None:
-            init = np.asarray(init_xy, np.float32).reshape(-1, 2)
-            init = np.where(np.isfinite(init), init, p0)
+        if init_xy is None:
+            return self._fb(a, b, p0, None)
+        init = np.asarray(init_xy, np.float32).reshape(-1, 2)
+        init = np.where(np.isfinite(init), init, p0)
+        p1, ok = self._fb(a, b, p0, init)
+        retry = np.flatnonzero(~ok)
+        if len(retry):  # e.g. an object carried along with a turning head: the static guess is wrong
+            p1r, okr = self._fb(a, b, p0[retry], None)
+            p1[retry[okr]] = p1r[okr]
+            ok[retry[okr]] = True
+        return p1, ok
+
+    def _fb(self, a: np.ndarray, b: np.ndarray, p0: np.ndarray, init: np.ndarray | None):
         p1, st1 = self._lk(a, b, p0, init)
-        p0b, st2 = self._lk(b, a, p1, p0)
+        # the backward pass starts from the reverse of the guessed motion, never from the answer
+        p0b, st2 = self._lk(b, a, p1, None if init is None else p1 - (init - p0))
         fb = np.linalg.norm(p0b - p0, axis=1)
         h, w = b.shape[:2]
         inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
