@@ -49,7 +49,7 @@ class MotionConfig:
     mode: str = "causal"  # "causal" (trailing window, online) or "lookahead" (offline, as in the paper)
     tracker: str = "lk"  # "lk" (OpenCV pyramidal Lucas-Kanade) or "cotracker3"
     cotracker_checkpoint: str = ""  # local path, for tracker = "cotracker3"
-    lk_win_size: int = 21
+    lk_win_size: int = 11
     lk_max_level: int = 3
     fb_threshold_px: float = 1.0  # forward-backward check
     min_points_per_mask: int = 1
