@@ -42,16 +42,17 @@ def run(seq_path: Path, embedder: str, tracker: str, mode: str, frames: int, pro
         prof = Profiler()
         prof.start()
     per, dets = [], 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _, d in fe.process(iter(loaded)):
         per.append(dict(fe.last_timings_ms))
         dets += len(d)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if prof is not None:
         prof.stop()
         print(prof.output_text(unicode=False, color=False, show_all=False))
     out = {s: float(np.mean([p[s] for p in per])) for s in STAGES}
     out["fps"] = n / wall
+    out["cpu_ms"] = 1e3 * cpu / n  # CPU time of this process per frame (all threads): robust to a busy machine
     out["detections_per_frame"] = dets / n
     return out
 
@@ -101,11 +102,15 @@ def main() -> None:
         motion_figures(seq, args.tracker)
         return
     print(f"sequence {seq}, {args.frames} frames, tracker {args.tracker}, mode {args.mode}")
-    print(f"{'embedder':<12} {'mask_filter':>11} {'lifting':>8} {'motion':>8} {'appearance':>10} {'fps':>6} {'dets/frame':>10}")
+    import os
+
+    print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall-clock figures assume an idle machine)")
+    print(f"{'embedder':<12} {'mask_filter':>11} {'lifting':>8} {'motion':>8} {'appearance':>10} {'fps':>6} "
+          f"{'cpu ms/frame':>12} {'dets/frame':>10}")
     for emb in args.embedders.split(","):
         r = run(seq, emb, args.tracker, args.mode, args.frames, args.profile)
         print(f"{emb:<12} {r['mask_filter']:>9.1f}ms {r['lifting']:>6.1f}ms {r['motion']:>6.1f}ms "
-              f"{r['appearance']:>8.1f}ms {r['fps']:>6.1f} {r['detections_per_frame']:>10.1f}")
+              f"{r['appearance']:>8.1f}ms {r['fps']:>6.1f} {r['cpu_ms']:>12.1f} {r['detections_per_frame']:>10.1f}")
 
 
 if __name__ == "__main__":

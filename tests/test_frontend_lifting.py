@@ -11,6 +11,7 @@ from egograph.frontend.lifting import (
     backproject,
     depth_edges,
     even_subsample,
+    pixel_strides,
     lift_masks,
     voxel_downsample,
     voxel_downsample_grouped,
@@ -160,6 +161,14 @@ def test_lift_masks_plane_gives_exact_box():
     cfg3 = LiftingConfig(voxel_size_m=0.0, max_points_per_detection=50)
     (lm3,) = lift_masks(masks, depth, intr.K_inv, T, cfg3)
     assert len(lm3.points) == 50
+    # 200 pixels > 4 x cap 10: a stride-2 sub-grid (even u, v: 10 x 5 = 50 pixels), then the cap of 10
+    cfg4 = LiftingConfig(voxel_size_m=0.0, max_points_per_detection=10, outlier_quantile=0.0)
+    (lm4,) = lift_masks(masks, depth, intr.K_inv, T, cfg4)
+    assert len(lm4.points) == 10 and lm4.num_pixels_lifted == 200
+
+
+def test_pixel_strides():
+    assert list(pixel_strides(np.array([0, 100, 8000, 8001, 32000, 200000]), 2000)) == [1, 1, 1, 1, 2, 5]
 
 
 def test_lift_masks_rejects_depth_edge_pixels():

@@ -28,7 +28,7 @@ class LiftedMask:
     points: np.ndarray  # (N, 3) world points, voxel-downsampled, capped
     box: OrientedBox
     num_pixels_lifted: int  # pixels back-projected (valid depth, not on a depth edge)
-    median_depth: float  # metres, of the lifted pixels
+    median_depth: float  # metres, camera-frame depth of the kept points
 
 
 def backproject(
@@ -131,6 +131,17 @@ def even_subsample(n: int, cap: int) -> np.ndarray:
     return np.round(np.linspace(0, n - 1, cap)).astype(np.int64)
 
 
+def pixel_strides(num_pixels: np.ndarray, cap: int, oversample: int = 4) -> np.ndarray:
+    """Per mask, the pixel sub-grid step ``k`` (every k-th row and column)
+    that still leaves about ``oversample * cap`` pixels: 1 for masks with up
+    to ``oversample * cap`` pixels. Depends on the pixel count only, never on
+    the id."""
+    n = np.asarray(num_pixels, dtype=np.float64)
+    if cap <= 0:
+        return np.ones(len(n), np.int64)
+    return np.maximum(np.floor(np.sqrt(n / (oversample * cap))), 1).astype(np.int64)
+
+
 def lift_masks(
     masks: MaskFilterResult,
     depth: np.ndarray,
@@ -140,8 +151,10 @@ def lift_masks(
     edges: np.ndarray | None = None,
 ) -> list[LiftedMask]:
     """Lift every kept mask of one frame: Eq. 3 on its valid pixels (depth
-    valid, not on a depth edge), voxel downsampling per object, a cap of
-    ``cfg.max_points_per_detection`` points (evenly spread), then BOX_PCA.
+    valid, not on a depth edge; masks with more than 4x the point cap use a
+    regular pixel sub-grid, :func:`pixel_strides`), voxel downsampling per
+    object, a cap of ``cfg.max_points_per_detection`` points (evenly spread),
+    then BOX_PCA.
 
     Masks left without a point are omitted. ``edges`` may pass a precomputed
     :func:`depth_edges` image.
@@ -160,18 +173,19 @@ def lift_masks(
         return []
     W = depth.shape[1]
     grp = masks.labels.ravel()[idx]
-    d = depth.ravel()[idx].astype(np.float64)
-    P = backproject(idx % W, idx // W, d, K_inv, T_world_camera)
     n_lifted = np.bincount(grp, minlength=M + 1)
+    u, v = idx % W, idx // W
+    stride = pixel_strides(n_lifted, cfg.max_points_per_detection)
+    if stride.max() > 1:  # huge masks (walls, floors): a regular pixel sub-grid, the cap drops the rest anyway
+        k = stride[grp]
+        keep = (u % k == 0) & (v % k == 0)
+        idx, grp, u, v = idx[keep], grp[keep], u[keep], v[keep]
+    d = depth.ravel()[idx].astype(np.float64)
+    P = backproject(u, v, d, K_inv, T_world_camera)
 
     Pd, gd = voxel_downsample_grouped(P, grp, cfg.voxel_size_m)
     starts = np.searchsorted(gd, np.arange(1, M + 2))
-
-    # median depth per mask: sort (group, depth) once
-    order = np.lexsort((d, grp))
-    g_sorted = grp[order]
-    d_sorted = d[order]
-    d_starts = np.searchsorted(g_sorted, np.arange(1, M + 2))
+    T_cw = np.linalg.inv(np.asarray(T_world_camera, dtype=np.float64))
 
     out: list[LiftedMask] = []
     for k in range(M):
@@ -181,7 +195,7 @@ def lift_masks(
         pts = Pd[a:b]
         pts = pts[even_subsample(len(pts), cfg.max_points_per_detection)]
         box = box_pca(pts, cfg.outlier_quantile, cfg.min_extent_m)
-        da, db = d_starts[k], d_starts[k + 1]
+        z = pts @ T_cw[2, :3] + T_cw[2, 3]  # camera-frame depth of the kept points
         out.append(
             LiftedMask(
                 index=k,
@@ -189,7 +203,7 @@ def lift_masks(
                 points=pts,
                 box=box,
                 num_pixels_lifted=int(n_lifted[k + 1]),
-                median_depth=float(d_sorted[(da + db - 1) // 2]),
+                median_depth=float(np.median(z)),
             )
         )
     return out
