@@ -195,3 +195,13 @@ def test_observation_noise_behaviour():
     _, r_sq = observation_noise(1000, np.array([0.1, 0.1, 0.05]), 0.5)
     assert r_sq > r_near + 0.4
     assert observation_noise(10**9, np.array([100.0, 1, 1]), 1.0)[0] == 0.5  # ceiling
+
+
+@pytest.mark.parametrize("n", [20, 21, 333, 2000])
+def test_trimmed_range_equals_numpy_quantiles(n):
+    from egograph.frontend.boxes import _trimmed_range
+
+    x = np.random.default_rng(n).normal(size=(n, 3))
+    lo, hi = _trimmed_range(x, 0.02)
+    np.testing.assert_allclose(lo, np.quantile(x, 0.02, axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(hi, np.quantile(x, 0.98, axis=0), rtol=0, atol=1e-12)

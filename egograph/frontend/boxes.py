@@ -21,6 +21,23 @@ _AXIS_PERMS = np.array(
 )
 
 
+def _trimmed_range(local: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ``q`` and ``1 - q`` quantiles of each column (numpy's default
+    "linear" definition), by partial sorting (``np.partition``) instead of a
+    full sort."""
+    n = len(local)
+    h_lo, h_hi = (n - 1) * q, (n - 1) * (1.0 - q)
+    i_lo, i_hi = int(np.floor(h_lo)), int(np.floor(h_hi))
+    kth = sorted({i_lo, min(i_lo + 1, n - 1), i_hi, min(i_hi + 1, n - 1)})
+    part = np.partition(local, kth, axis=0)
+
+    def at(h: float, i: int) -> np.ndarray:
+        j = min(i + 1, n - 1)
+        return part[i] + (h - i) * (part[j] - part[i])
+
+    return at(h_lo, i_lo), at(h_hi, i_hi)
+
+
 def box_pca(
     points: np.ndarray,
     outlier_quantile: float = 0.02,
@@ -42,21 +59,24 @@ def box_pca(
     if len(P) == 0:
         raise ValueError("box_pca: no finite points")
     mean = P.mean(axis=0)
+    X = P - mean
     if len(P) < 3:
         R = np.eye(3)
     else:
-        C = np.cov((P - mean).T)
+        C = (X.T @ X) / (len(P) - 1)
         w, V = np.linalg.eigh(C)  # ascending
         R = V[:, ::-1].copy()
         # deterministic signs: the largest |component| of each axis is positive
-        for k in range(3):
-            if R[np.argmax(np.abs(R[:, k])), k] < 0:
-                R[:, k] = -R[:, k]
-        R[:, 2] = np.cross(R[:, 0], R[:, 1])
-    local = (P - mean) @ R
+        flip = R[np.argmax(np.abs(R), axis=0), np.arange(3)] < 0
+        R[:, flip] = -R[:, flip]
+        a, b = R[:, 0], R[:, 1]
+        R[:, 2] = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    local = X @ R
     q = float(np.clip(outlier_quantile, 0.0, 0.49)) if len(P) >= 20 else 0.0
-    lo = np.quantile(local, q, axis=0) if q > 0 else local.min(axis=0)
-    hi = np.quantile(local, 1.0 - q, axis=0) if q > 0 else local.max(axis=0)
+    if q > 0:
+        lo, hi = _trimmed_range(local, q)
+    else:
+        lo, hi = local.min(axis=0), local.max(axis=0)
     extent = np.maximum(hi - lo, min_extent)
     center = mean + R @ ((hi + lo) / 2.0)
     return OrientedBox(center=center, rotation=R, extent=extent)

@@ -152,7 +152,7 @@ def filter_masks(
     vd = valid_depth_image(depth, cfg.min_depth_m, cfg.max_depth_m)
     flat = labels.ravel()
     count = np.bincount(flat, minlength=M + 1)[1:]
-    vcount = np.bincount(flat, weights=vd.ravel(), minlength=M + 1)[1:].astype(np.int64)
+    vcount = np.bincount(labels[vd], minlength=M + 1)[1:].astype(np.int64)
     bbox = bboxes_from_labels(labels, M)
     border = touches_border(bbox, W, H, cfg.border_margin_px) & (count > 0)
 
@@ -169,15 +169,17 @@ def filter_masks(
         rejected[int(ids[k])] = reason
 
     # compact once more so labels index the kept masks only
-    lut = np.zeros(M + 1, np.int32)
-    lut[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    if not keep.all():
+        lut = np.zeros(M + 1, np.int32)
+        lut[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+        labels = lut[labels]
     return MaskFilterResult(
         ids=ids[keep],
         pixel_count=count[keep].astype(np.int64),
         valid_depth_count=vcount[keep],
         bbox_2d=bbox[keep],
         touches_border=border[keep],
-        labels=lut[labels],
+        labels=labels,
         valid_depth=vd,
         rejected=rejected,
     )
