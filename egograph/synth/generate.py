@@ -8,10 +8,14 @@ the mask-id map are kept).
 from __future__ import annotations
 
 import json
+import queue
+import threading
 import time
 import zlib
 from collections import deque
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -21,7 +25,7 @@ from egograph.io.sequence import SequenceWriter
 from egograph.synth.degrade import IdAllocator, PoseDegrader, degrade_depth, degrade_masks
 from egograph.synth.models import hand_mesh
 from egograph.synth.presets import SynthOptions, resolve_options
-from egograph.synth.render import HAND_ID, Renderer
+from egograph.synth.render import HAND_ID, Renderer, RenderOutput
 from egograph.synth.scene import Layout, LayoutSpec, build_layout
 from egograph.synth.script import Script, WalkSpec, plan_walk
 from egograph.types import CameraIntrinsics, Frame, GroundTruthFrame, Instance, Interaction, OrientedBox
@@ -110,6 +114,118 @@ def build(opts: SynthOptions, seed: int, preset: str = "") -> tuple[Layout, Scri
     return layout, plan_walk(layout, spec, opts.frames, opts.fps, r_script)
 
 
+@dataclass
+class _Rendered:
+    index: int
+    out: RenderOutput
+    boxes: dict[int, OrientedBox]  # every object's GT box at this frame
+    T_clean: np.ndarray
+
+
+def _render_frames(layout: Layout, script: Script, renderer: Renderer, clock: "_StageClock") -> Iterator[_Rendered]:
+    """Render the script frame by frame. The static scene (everything not in
+    a hand) is rebuilt only when the set of held objects changes; the hand
+    and the held objects are cast per frame over their image rectangle."""
+    hand = hand_mesh()
+    model_boxes = {o.id: o.model.box_local for o in layout.objects}
+    boxes = {o.id: _box(model_boxes[o.id], o.T_world) for o in layout.objects}
+    world_meshes = {o.id: o.model.mesh.transformed(o.T_world) for o in layout.objects}
+    released = {}  # frame -> objects put down at the end of the previous frame
+    for h in script.held:
+        released.setdefault(h.release + 1, []).append(h)
+    static_key = None
+    for f in range(len(script)):
+        with clock("render"):
+            active = [h for h in script.held if h.grasp <= f <= h.release]
+            key = tuple(sorted(h.instance_id for h in active))
+            for h in released.get(f, ()):  # put-downs that happened before this frame
+                world_meshes[h.instance_id] = layout.object(h.instance_id).model.mesh.transformed(h.T_dest)
+                boxes[h.instance_id] = _box(model_boxes[h.instance_id], h.T_dest)
+                static_key = None
+            if key != static_key:
+                items = [(0, layout.background)] + [(i, m) for i, m in sorted(world_meshes.items()) if i not in key]
+                renderer.set_static(items)
+                static_key = key
+            dyn = []
+            for h in active:
+                T = script.object_pose(h, f)
+                boxes[h.instance_id] = _box(model_boxes[h.instance_id], T)
+                dyn.append((h.instance_id, layout.object(h.instance_id).model.mesh.transformed(T)))
+            Th = script.hand_pose(f)
+            if Th is not None:
+                dyn.append((HAND_ID, hand.transformed(Th)))
+            T_clean = script.T_world_camera[f]
+            out = _Rendered(f, renderer.render(T_clean, dyn), dict(boxes), T_clean)
+        yield out
+
+
+class _StageClock:
+    """Wall-clock seconds spent per stage (each stage runs in one thread)."""
+
+    STAGES = ("render", "degrade", "write", "write_wait")
+
+    def __init__(self):
+        self.total = dict.fromkeys(self.STAGES, 0.0)
+
+    @contextmanager
+    def __call__(self, stage: str):
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.total[stage] += time.perf_counter() - t0
+
+
+class _Prefetch:
+    """Iterates ``items`` in a background thread, at most ``depth`` items
+    ahead of the consumer (order kept). An exception raised by ``items`` is
+    re-raised in the consumer; :meth:`close` stops the thread early."""
+
+    _END = object()
+
+    def __init__(self, items: Iterator, depth: int = 2):
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(items,), name="synth-render", daemon=True)
+        self._thread.start()
+
+    def _put(self, x) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(x, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _run(self, items: Iterator) -> None:
+        try:
+            for x in items:
+                if not self._put(x):
+                    return
+            self._put(self._END)
+        except BaseException as e:  # handed to the consumer
+            self._put(_Failed(e))
+
+    def __iter__(self):
+        while True:
+            x = self._q.get()
+            if x is self._END:
+                return
+            if isinstance(x, _Failed):
+                raise x.error
+            yield x
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+@dataclass
+class _Failed:
+    error: BaseException
+
+
 def generate(preset: str, seed: int, out: Path, frames: int | None = None, size: tuple[int, int] | None = None,
              progress: bool = True, **options) -> SynthInfo:
     """Write the synthetic sequence ``preset`` (see ``PRESETS``) to ``out``.
@@ -122,7 +238,6 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     N = len(script)
     intr = make_intrinsics(opts)
     renderer = Renderer(intr)
-    hand = hand_mesh()
     streams = np.random.SeedSequence([int(seed), zlib.crc32(preset.encode()), 7]).spawn(5)
     r_depth, r_mask, r_pred, r_pose, r_pts = (np.random.default_rng(s) for s in streams)
     poses_degraded = opts.pose_drift or opts.pose_jitter
@@ -140,10 +255,6 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         for o in layout.objects
     ]
     interactions = [Interaction(h.instance_id, h.grasp, h.release, "right") for h in script.held]
-    model_boxes = {o.id: o.model.box_local for o in layout.objects}
-    pose_now = {o.id: o.T_world for o in layout.objects}
-    boxes = {i: _box(model_boxes[i], T) for i, T in pose_now.items()}
-    world_meshes = {o.id: o.model.mesh.transformed(o.T_world) for o in layout.objects}
 
     meta = {"synth": {"preset": preset, "seed": int(seed), "options": asdict(opts),
                       "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout)}}
@@ -152,79 +263,63 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     writer.write_instances(instances)
     writer.write_interactions(interactions)
 
-    static_key = None
-    t_render = t_write = t_other = 0.0
-    it = range(N)
+    step_ns = int(round(1e9 / opts.fps))
+    clock = _StageClock()
+    rendered = _Prefetch(_render_frames(layout, script, renderer, clock), depth=2)
+    consumer = rendered
     if progress:
         try:
             from tqdm import tqdm
 
-            it = tqdm(it, desc=f"synth {preset}", unit="frame")
+            consumer = tqdm(rendered, total=N, desc=f"synth {preset}", unit="frame")
         except ImportError:  # pragma: no cover
             pass
-    step_ns = int(round(1e9 / opts.fps))
-    # PNG encoding runs in a writer thread (OpenCV releases the GIL) while the next frame renders
-    pool = ThreadPoolExecutor(max_workers=1)
-    pending: deque = deque()
-    for f in it:
-        t0 = time.perf_counter()
-        active = [h for h in script.held if h.grasp <= f <= h.release]
-        key = tuple(sorted(h.instance_id for h in active))
-        # put-downs that happened before this frame
-        for h in script.held:
-            if f == h.release + 1:
-                pose_now[h.instance_id] = h.T_dest
-                world_meshes[h.instance_id] = layout.object(h.instance_id).model.mesh.transformed(h.T_dest)
-                boxes[h.instance_id] = _box(model_boxes[h.instance_id], h.T_dest)
-                static_key = None
-        if key != static_key:
-            items = [(0, layout.background)] + [(i, m) for i, m in sorted(world_meshes.items()) if i not in key]
-            renderer.set_static(items)
-            static_key = key
-        dyn = []
-        for h in active:
-            T = script.object_pose(h, f)
-            boxes[h.instance_id] = _box(model_boxes[h.instance_id], T)
-            dyn.append((h.instance_id, layout.object(h.instance_id).model.mesh.transformed(T)))
-        Th = script.hand_pose(f)
-        if Th is not None:
-            dyn.append((HAND_ID, hand.transformed(Th)))
-        T_clean = script.T_world_camera[f]
-        r = renderer.render(T_clean, dyn)
-        t1 = time.perf_counter()
 
-        hand_px = r.hand > 0
-        depth = degrade_depth(r.depth, r_depth, k=opts.depth_noise_k, quant_m=opts.depth_quant_m,
-                              edge_hole_prob=opts.depth_edge_hole_prob) if opts.depth_noise else r.depth
-        mask = r.instance
-        if opts.mask_noise:
-            mask = degrade_masks(r.instance, r_mask, split_ids, p_drop=opts.mask_drop_prob, p_morph=opts.mask_morph_prob,
-                                 p_split=opts.mask_split_prob, p_merge=opts.mask_merge_prob, exclude=hand_px)
-        pred = None
-        if opts.pred_masks:
-            pred = degrade_masks(r.instance, r_pred, pred_ids, relabel=pred_relabel, p_drop=0.12, p_morph=0.5,
-                                 p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20, exclude=hand_px)
-        T_read = pose_deg(T_clean) if poses_degraded else T_clean
-        pts = None
-        if opts.points_per_frame > 0:
-            pts = sample_points(r.depth, hand_px, renderer.rays_cam, T_read, opts.points_per_frame, r_pts)
-        counts = np.bincount(r.instance.ravel(), minlength=1)
-        visible = {int(i): int(c) for i, c in enumerate(counts) if i > 0 and c > 0}
-        t2 = time.perf_counter()
-        frame = Frame(index=f, timestamp_ns=f * step_ns, rgb=r.rgb, T_world_camera=T_read, intrinsics=intr,
-                      depth=depth, mask=mask, hand_mask=r.hand, points_world=pts)
-        gt = GroundTruthFrame(index=f, timestamp_ns=f * step_ns, boxes=dict(boxes), visible=visible)
-        pending.append(pool.submit(writer.write_frame, frame, gt=gt, gt_pose=T_clean if poses_degraded else None,
-                                   pred_mask=pred))
-        while len(pending) > 2:
-            pending.popleft().result()  # re-raises a write error here
-        t3 = time.perf_counter()
-        t_render += t1 - t0
-        t_other += t2 - t1
-        t_write += t3 - t2
-    while pending:
-        pending.popleft().result()
-    pool.shutdown(wait=True)
+    def write(frame, gt, gt_pose, pred):
+        with clock("write"):
+            writer.write_frame(frame, gt=gt, gt_pose=gt_pose, pred_mask=pred)
+
+    # three stages, each in its own thread and in frame order: ray casting (_render_frames, open3d
+    # releases the GIL), degradations (here), PNG encoding (the writer thread; OpenCV releases the GIL)
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="synth-write")
+    pending: deque = deque()
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    try:
+        for rf in consumer:
+            f, r, T_clean = rf.index, rf.out, rf.T_clean
+            with clock("degrade"):
+                hand_px = r.hand > 0
+                depth = degrade_depth(r.depth, r_depth, k=opts.depth_noise_k, quant_m=opts.depth_quant_m,
+                                      edge_hole_prob=opts.depth_edge_hole_prob) if opts.depth_noise else r.depth
+                mask = r.instance
+                if opts.mask_noise:
+                    mask = degrade_masks(r.instance, r_mask, split_ids, p_drop=opts.mask_drop_prob,
+                                         p_morph=opts.mask_morph_prob, p_split=opts.mask_split_prob,
+                                         p_merge=opts.mask_merge_prob, exclude=hand_px)
+                pred = None
+                if opts.pred_masks:
+                    pred = degrade_masks(r.instance, r_pred, pred_ids, relabel=pred_relabel, p_drop=0.12, p_morph=0.5,
+                                         p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20, exclude=hand_px)
+                T_read = pose_deg(T_clean) if poses_degraded else T_clean
+                pts = None
+                if opts.points_per_frame > 0:
+                    pts = sample_points(r.depth, hand_px, renderer.rays_cam, T_read, opts.points_per_frame, r_pts)
+                counts = np.bincount(r.instance.ravel(), minlength=1)
+                visible = {int(i): int(counts[i]) for i in np.flatnonzero(counts[1:]) + 1}
+            frame = Frame(index=f, timestamp_ns=f * step_ns, rgb=r.rgb, T_world_camera=T_read, intrinsics=intr,
+                          depth=depth, mask=mask, hand_mask=r.hand, points_world=pts)
+            gt = GroundTruthFrame(index=f, timestamp_ns=f * step_ns, boxes=rf.boxes, visible=visible)
+            pending.append(pool.submit(write, frame, gt, T_clean if poses_degraded else None, pred))
+            with clock("write_wait"):
+                while len(pending) > 2:
+                    pending.popleft().result()  # re-raises a write error here
+        with clock("write_wait"):
+            while pending:
+                pending.popleft().result()
+    finally:
+        rendered.close()
+        pool.shutdown(wait=True)
+    cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
     mapping = {**split_ids.mapping, **pred_ids.mapping}
     gt_dir = out / "gt"
     gt_dir.mkdir(parents=True, exist_ok=True)
@@ -232,8 +327,9 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         json.dumps({str(k): v for k, v in sorted(mapping.items())}, separators=(",", ":")) + "\n")
     writer.close()
     ms = 1000.0 / max(N, 1)
-    return SynthInfo(N, len(layout.objects), len(interactions), out,
-                     {"render": t_render * ms, "degrade": t_other * ms, "write_wait": t_write * ms})
+    timings = {k: clock.total[k] * ms for k in ("render", "degrade", "write", "write_wait")}
+    timings.update(total=wall * ms, cpu=cpu * ms)
+    return SynthInfo(N, len(layout.objects), len(interactions), out, timings)
 
 
 def _look_alikes(layout: Layout) -> list[list[int]]:

@@ -20,7 +20,7 @@ import numpy as np
 import open3d as o3d
 
 from egograph.geometry import invert_pose
-from egograph.synth.shapes import Mesh
+from egograph.synth.shapes import Mesh, concat
 from egograph.types import CameraIntrinsics
 
 HAND_ID = -1  # instance id of hand geometry inside the renderer
@@ -46,32 +46,23 @@ def shade_triangles(mesh: Mesh) -> np.ndarray:
 
 
 class _Geometry:
-    """A RaycastingScene with per-geometry instance ids and per-triangle colour."""
+    """One RaycastingScene holding ``items`` merged into a single triangle mesh,
+    with per-triangle instance id and colour tables (last row: misses)."""
 
     def __init__(self, items: list[tuple[int, Mesh]]):
+        merged = concat([m for _, m in items])
         self.scene = o3d.t.geometry.RaycastingScene()
-        inst, offs, cols = [], [], []
-        n = 0
-        for iid, mesh in items:
-            self.scene.add_triangles(mesh.to_o3d())
-            inst.append(iid)
-            offs.append(n)
-            cols.append(shade_triangles(mesh))
-            n += mesh.num_triangles
-        self.num = len(items)
-        self.instance = np.array(inst + [0], np.int32)  # last entry: misses
-        self.offset = np.array(offs + [n], np.int64)
-        self.colors = np.concatenate(cols + [np.zeros((1, 3), np.uint8)])  # last row: misses (black)
+        self.scene.add_triangles(merged.to_o3d())
+        self.num = merged.num_triangles
+        counts = [m.num_triangles for _, m in items]
+        self.instance = np.append(np.repeat(np.array([i for i, _ in items], np.int32), counts), np.int32(0))
+        self.colors = np.concatenate([shade_triangles(merged), np.zeros((1, 3), np.uint8)])  # misses are black
 
-    def cast(self, rays: o3d.core.Tensor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(t (N,) float32, inf on a miss; instance (N,); colour row (N,))."""
+    def cast(self, rays: o3d.core.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """(t (N,) float32 with inf on a miss, triangle row (N,), ``num`` on a miss)."""
         r = self.scene.cast_rays(rays)
-        g = r["geometry_ids"].numpy().reshape(-1)
-        t = r["t_hit"].numpy().reshape(-1)
-        hit = g < self.num
-        g = np.where(hit, g, self.num).astype(np.int64)
-        tri = self.offset[g] + np.where(hit, r["primitive_ids"].numpy().reshape(-1), 0)
-        return np.where(hit, t, np.inf).astype(np.float32), self.instance[g], tri
+        prim = r["primitive_ids"].numpy().reshape(-1)  # uint32, INVALID_ID (2^32 - 1) on a miss
+        return r["t_hit"].numpy().reshape(-1), np.minimum(prim, np.uint32(self.num))
 
 
 class Renderer:
@@ -122,24 +113,23 @@ class Renderer:
         assert self.static is not None, "set_static first"
         W, H = self.K.width, self.K.height
         rays = self.rays(T_world_camera)
-        t, inst, tri = self.static.cast(rays)
-        rgb = self.static.colors[tri]
-        if dynamic:
-            win = self._window(T_world_camera, [m for _, m in dynamic])
-            if win is not None:
-                x0, y0, x1, y1 = win
-                dyn = _Geometry(list(dynamic))
-                td, instd, trid = dyn.cast(rays[y0:y1, x0:x1].contiguous())
-                idx = (np.arange(y0, y1)[:, None] * W + np.arange(x0, x1)[None, :]).reshape(-1)
-                closer = td < t[idx]
-                j = idx[closer]
-                t[j] = td[closer]
-                inst[j] = instd[closer]
-                rgb[j] = dyn.colors[trid[closer]]
+        t, tri = self.static.cast(rays)
+        t = t.reshape(H, W)
+        inst = self.static.instance[tri].reshape(H, W)
+        rgb = self.static.colors[tri].reshape(H, W, 3)
+        win = self._window(T_world_camera, [m for _, m in dynamic]) if dynamic else None
+        if win is not None:
+            x0, y0, x1, y1 = win
+            dyn = _Geometry(list(dynamic))
+            sub = np.ascontiguousarray(rays.numpy()[y0:y1, x0:x1])
+            td, trid = dyn.cast(o3d.core.Tensor.from_numpy(sub))
+            td, trid = td.reshape(y1 - y0, x1 - x0), trid.reshape(y1 - y0, x1 - x0)
+            closer = td < t[y0:y1, x0:x1]  # nearest hit wins
+            trid = trid[closer]
+            t[y0:y1, x0:x1][closer] = td[closer]
+            inst[y0:y1, x0:x1][closer] = dyn.instance[trid]
+            rgb[y0:y1, x0:x1][closer] = dyn.colors[trid]
         is_hand = inst == HAND_ID
-        return RenderOutput(
-            rgb=rgb.reshape(H, W, 3),
-            depth=np.where(np.isfinite(t), t, 0.0).astype(np.float32).reshape(H, W),
-            instance=np.where(is_hand, 0, inst).astype(np.int32).reshape(H, W),
-            hand=is_hand.astype(np.uint8).reshape(H, W),
-        )
+        inst[is_hand] = 0
+        return RenderOutput(rgb=rgb, depth=np.where(np.isfinite(t), t, np.float32(0.0)), instance=inst,
+                            hand=is_hand.view(np.uint8))
