@@ -578,6 +578,7 @@ class SequenceWriter:
         self._gt_poses = None
         self._boxes = None
         self._prev_boxes: dict[int, dict] = {}  # id -> the box's JSON as last written
+        self._box_cache: dict[int, tuple[tuple[bytes, ...], dict]] = {}  # id -> (box numbers as float64, JSON)
         self.num_frames = 0
 
     def _dir(self, name: str) -> Path:
@@ -625,8 +626,15 @@ class SequenceWriter:
         if gt is not None:
             if self._boxes is None:
                 self._boxes = open(self._dir("gt") / "boxes.jsonl", "w")
-            # compare what is written (rounded JSON) with what was written, like for like
-            encoded = {i: box_to_json(i, b) for i, b in sorted(gt.boxes.items())}
+            # compare what is written (rounded JSON) with what was written, like for like;
+            # a box with the same numbers as last frame reuses its JSON (the
+            # rotation -> quaternion conversion dominates the cost of a frame)
+            encoded = {}
+            for i, b in sorted(gt.boxes.items()):
+                key = tuple(np.asarray(a, np.float64).tobytes() for a in (b.center, b.rotation, b.extent))
+                hit = self._box_cache.get(i)
+                encoded[i] = hit[1] if hit is not None and hit[0] == key else box_to_json(i, b)
+                self._box_cache[i] = (key, encoded[i])
             changed = [d for i, d in encoded.items() if self._prev_boxes.get(i) != d]
             removed = sorted(i for i in self._prev_boxes if i not in gt.boxes)
             line = {
