@@ -130,23 +130,42 @@ def test_kill_while_writing_a_checkpoint_keeps_the_previous_one(seq, tmp_path, t
 @pytest.mark.parametrize("mode", ["heuristic", "offline"])
 def test_crash_then_resume_in_process(seq, mode, tmp_path, tmp_path_factory, monkeypatch):
     """An exception out of the run after frame 13 (a crash), then resume."""
+    out = tmp_path / "run"
+    _crash_at(monkeypatch, 13, lambda: run_sequence(seq, _cfg(mode), out, progress=False, checkpoint_every=6))
+    assert has_checkpoint(out)
+    run_sequence(seq, _cfg(mode), out, progress=False, resume=True)
+    assert _outputs(out) == reference(seq, mode, tmp_path_factory)
+
+
+def test_resume_with_lookahead_motion_and_osnom(seq, tmp_path, monkeypatch):
+    """The look-ahead front end holds frames back (output lags input): its
+    buffered frames are in the checkpoint; the OSNOM tracker pickles too."""
+    cfg = load_config(CONFIG, {**SETS, "pipeline.mode": "online", "motion.mode": "lookahead",
+                               "pipeline.tracker": "osnom"})
+    run_sequence(seq, cfg, tmp_path / "ref", progress=False)
+    out = tmp_path / "run"
+    # lookahead Dt = 10: line 7 (frame 6) comes out at input frame 15, after the
+    # checkpoint at input frame 8 that holds 8 buffered frames and no line yet
+    _crash_at(monkeypatch, 7, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=8))
+    run_sequence(seq, cfg, out, progress=False, resume=True)
+    assert _outputs(out) == _outputs(tmp_path / "ref")
+
+
+def _crash_at(monkeypatch, line: int, run) -> None:
+    """Run ``run()`` with the writer raising right after tracks line ``line``."""
     from egograph.output import writer
 
-    out = tmp_path / "run"
     orig = writer.RunWriter.write_frame
 
     def crash(self, result):
         orig(self, result)
-        if self.frames_written == 13:
+        if self.frames_written == line:
             raise KeyboardInterrupt("simulated crash")
 
     monkeypatch.setattr(writer.RunWriter, "write_frame", crash)
     with pytest.raises(KeyboardInterrupt):
-        run_sequence(seq, _cfg(mode), out, progress=False, checkpoint_every=6)
+        run()
     monkeypatch.setattr(writer.RunWriter, "write_frame", orig)
-    assert has_checkpoint(out)
-    run_sequence(seq, _cfg(mode), out, progress=False, resume=True)
-    assert _outputs(out) == reference(seq, mode, tmp_path_factory)
 
 
 def test_checkpointing_does_not_change_outputs_and_runs_are_deterministic(seq, tmp_path, tmp_path_factory):
