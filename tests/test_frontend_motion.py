@@ -143,6 +143,12 @@ def test_lk_tracker_follows_a_known_shift():
     # a point pushed out of the image is lost
     _, ok = lk.step(img, img, np.array([[200.0, 10.0]], np.float32))
     assert not ok[0]
+    # dense flow and the LK + dense-flow fallback follow the same shift
+    for name in ("dis", "lk+dis"):
+        tr = make_point_tracker(MotionConfig(tracker=name))
+        p1, ok = tr.step(img, shifted, q)
+        assert ok.all(), name
+        np.testing.assert_allclose(p1, q + [3.0, -2.0], atol=0.25)
 
 
 def test_cotracker_checkpoint_errors(tmp_path):
@@ -152,7 +158,7 @@ def test_cotracker_checkpoint_errors(tmp_path):
         CoTracker3Tracker(tmp_path / "nope.pth")
     with pytest.raises(ConfigError, match="cotracker_checkpoint is empty"):
         make_point_tracker(MotionConfig(tracker="cotracker3"))
-    with pytest.raises(ConfigError, match='"lk", "dis" or "cotracker3"'):
+    with pytest.raises(ConfigError, match='"lk", "dis", "lk\\+dis" or "cotracker3"'):
         make_point_tracker(MotionConfig(tracker="raft"))
     with pytest.raises(ConfigError, match="motion.mode"):
         MotionDetector(MotionConfig(mode="future"), INTR)

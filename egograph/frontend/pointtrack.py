@@ -184,6 +184,28 @@ class DISFlowTracker:
     track = LKTracker.track
 
 
+class HybridTracker:
+    """LK first; the points LK loses are moved by dense DIS flow instead (dense
+    flow carries weakly textured surfaces that LK cannot lock on to). The
+    dense flow is only computed on frames where LK lost points."""
+
+    def __init__(self, lk: LKTracker, dis: DISFlowTracker):
+        self.lk, self.dis = lk, dis
+
+    def step(
+        self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray, init_xy: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        p1, ok = self.lk.step(prev_gray, next_gray, xy, init_xy)
+        lost = np.flatnonzero(~ok)
+        if len(lost):
+            p1d, okd = self.dis.step(prev_gray, next_gray, np.asarray(xy, np.float32).reshape(-1, 2)[lost])
+            p1[lost[okd]] = p1d[okd]
+            ok[lost[okd]] = True
+        return p1, ok
+
+    track = LKTracker.track
+
+
 class CoTracker3Tracker:
     """CoTracker3 (the paper's point tracker) from a local checkpoint.
 
@@ -245,6 +267,9 @@ def make_point_tracker(cfg) -> PointTracker:
         return LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px)
     if cfg.tracker == "dis":
         return DISFlowTracker("fast", cfg.fb_threshold_px)
+    if cfg.tracker == "lk+dis":
+        return HybridTracker(LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px),
+                             DISFlowTracker("fast", cfg.fb_threshold_px))
     if cfg.tracker == "cotracker3":
         return CoTracker3Tracker(cfg.cotracker_checkpoint)
-    raise ConfigError(f'motion.tracker must be "lk", "dis" or "cotracker3", got {cfg.tracker!r}')
+    raise ConfigError(f'motion.tracker must be "lk", "dis", "lk+dis" or "cotracker3", got {cfg.tracker!r}')
