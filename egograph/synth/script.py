@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from egograph.synth.scene import Layout, yaw_matrix
 
+MAX_TURN_RATE = np.radians(150.0)  # rad/s between keys; with PCHIP the peak is ~1.5x (fast head turns)
 HOLD_BODY = np.array([0.42, -0.12, -0.40])  # forward, left, up from the eye: where a carried object is held
 SHOULDER_BODY = np.array([-0.05, -0.2, -0.3])
 HAND_REST_CAM = np.array([0.22, 0.62, 0.25])  # below the image, in the camera frame
@@ -251,9 +252,11 @@ class _Keys:
 
     def add(self, t, x, y, yaw, pitch):
         if self.t:
-            t = max(t, self.t[-1] + 1e-3)
             prev = self.v[-1][2]
             yaw = prev + (yaw - prev + np.pi) % (2 * np.pi) - np.pi  # unwrap
+            # a head turns at most MAX_TURN_RATE: a key that asks for more comes later
+            turn = max(abs(yaw - prev), abs(pitch - self.v[-1][3]))
+            t = max(t, self.t[-1] + max(turn / MAX_TURN_RATE, 1e-3))
         self.t.append(float(t))
         self.v.append(np.array([x, y, yaw, pitch], float))
         return self.t[-1]
