@@ -186,3 +186,35 @@ def test_window_tracker_path_matches_expected_motion():
     (frame, scores), = res
     assert tr.calls == 1 and frame.index == 0
     assert scores[2].moving and abs(scores[2].m - 0.2) < 0.02
+
+
+def test_stepwise_aggregate_equals_eq2_on_complete_tracks():
+    from egograph.frontend.motion import mask_motion_scores_stepwise
+
+    rng = np.random.default_rng(7)
+    P = np.cumsum(rng.normal(0.0, 0.01, (11, 60, 3)) + [0.01, 0.0, 0.0], axis=0)
+    owner = np.repeat([4, 9, 0], 20)
+    a = mask_motion_scores_stepwise(P, owner, 10, 0.1, 0.1)
+    m, d, _ = point_motion_scores(P, 10)
+    b = mask_motion_scores(m, d, owner, 0.1, 0.1)
+    assert set(a) == set(b) == {4, 9}
+    for k in a:  # sum_i mean_n = mean_n sum_i when every point has every step
+        assert np.isclose(a[k].m, b[k].m) and np.isclose(a[k].d_norm, b[k].d_norm)
+        assert a[k].num_points == b[k].num_points == 20
+
+
+def test_stepwise_aggregate_ignores_tracks_lost_when_motion_starts():
+    from egograph.frontend.motion import mask_motion_scores_stepwise
+
+    # an object still for 5 steps, then moving 0.04 m per step for 5 steps; one point is
+    # tracked throughout, three are lost at the onset of motion (after step 5)
+    x = np.array([0, 0, 0, 0, 0, 0, 0.04, 0.08, 0.12, 0.16, 0.20])
+    P = np.zeros((11, 4, 3))
+    P[:, :, 0] = x[:, None]
+    P[6:, 1:] = np.nan
+    s = mask_motion_scores_stepwise(P, np.full(4, 3), 10, 0.1, 0.1, min_valid_steps=2)[3]
+    # per step: 5 x 0 (4 points each), then 5 x 0.04 (the one point left): m = 0.2, d = (0.5, 0, 0)
+    assert np.isclose(s.m, 0.2) and np.isclose(s.d_norm, 0.5) and s.moving and s.num_points == 4
+    # the per-point mean (Eq. 1 then Eq. 2) is pulled down by the lost tracks: (0.2 + 3 x 0) / 4
+    m, d, ok = point_motion_scores(P, 10, min_valid_steps=2)
+    assert np.isclose(mask_motion_scores(m, d, np.full(4, 3), 0.1, 0.1)[3].m, 0.05)

@@ -129,6 +129,75 @@ def mask_motion_scores(
     }
 
 
+def _steps(P: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-step lengths (S, K), unit vectors (S, K, 3) and validity (S, K) of trajectories (L, K, 3)."""
+    dp = P[1:] - P[:-1]
+    ok = np.all(np.isfinite(dp), axis=2)
+    dp = np.where(ok[..., None], dp, 0.0)
+    norm = np.linalg.norm(dp, axis=2)
+    ok &= norm <= max_step
+    norm = np.where(ok, norm, 0.0)
+    unit = np.where(ok[..., None], dp, 0.0) / np.where(norm > 0, norm, 1.0)[..., None]
+    return norm, unit, ok
+
+
+def mask_motion_scores_stepwise(
+    P: np.ndarray,
+    owner: np.ndarray,
+    steps: int,
+    tau_m: float,
+    tau_d: float,
+    min_valid_steps: int = 1,
+    max_step: float = np.inf,
+    min_points: int = 1,
+) -> dict[int, MotionScore]:
+    """Eq. 1-2 with the two means swapped, which is exact on complete tracks
+    and robust to tracks that end early.
+
+    Eq. 2 of Eq. 1 is ``m^{M} = mean_n sum_i ||Delta p_{n,i}|| = sum_i mean_n
+    ||Delta p_{n,i}||`` (and likewise for ``d``). Computed step by step, each
+    displacement ``i`` is averaged over the points of the mask that are
+    tracked at that step, so points lost when the object starts to move (2D
+    trackers lose weakly textured objects exactly then) do not pull the
+    motion of the later steps towards zero. ``m`` is scaled to ``steps``
+    displacements when some steps have no point at all. Points need
+    ``min_valid_steps`` valid displacements (a step is valid as in
+    :func:`point_motion_scores`); ``owner`` (K,) gives each point's mask id
+    at the scored frame (0 = none).
+    """
+    P = np.asarray(P, dtype=np.float64)
+    owner = np.asarray(owner).ravel()
+    if P.ndim != 3 or P.shape[2] != 3 or P.shape[1] != len(owner):
+        raise ValueError(f"trajectories must be (L, K, 3) with K = len(owner), got {P.shape}, {owner.shape}")
+    if P.shape[0] < 2:
+        return {}
+    norm, unit, ok = _steps(P, max_step)
+    point_ok = (ok.sum(axis=0) >= max(int(min_valid_steps), 1)) & (owner != 0)
+    if not point_ok.any():
+        return {}
+    ids, inv = np.unique(owner[point_ok], return_inverse=True)
+    M, S = len(ids), norm.shape[0]
+    norm, unit, ok = norm[:, point_ok], unit[:, point_ok], ok[:, point_ok]
+    cell = (np.arange(S)[:, None] * M + inv[None, :]).ravel()  # (step, mask) bins
+    w = ok.ravel().astype(np.float64)
+    n = np.bincount(cell, weights=w, minlength=S * M).reshape(S, M)
+    sm = np.bincount(cell, weights=norm.ravel(), minlength=S * M).reshape(S, M)
+    su = np.stack(
+        [np.bincount(cell, weights=unit[..., c].ravel(), minlength=S * M) for c in range(3)], axis=-1
+    ).reshape(S, M, 3)
+    has = n > 0
+    n_steps = np.maximum(has.sum(axis=0), 1)
+    mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
+    mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
+    m = max(int(steps), 1) * mean_step.sum(axis=0) / n_steps
+    dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
+    npts = np.bincount(inv, minlength=M)
+    moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
+    return {
+        int(i): MotionScore(float(a), float(b), int(c), bool(f)) for i, a, b, c, f in zip(ids, m, dn, npts, moving)
+    }
+
+
 # --------------------------------------------------------------------------- detector
 
 
@@ -173,6 +242,8 @@ class MotionDetector:
             raise ConfigError(f'motion.mode must be "causal" or "lookahead", got {cfg.mode!r}')
         if cfg.window < 2:
             raise ConfigError(f"motion.window must be >= 2, got {cfg.window}")
+        if cfg.aggregate not in ("stepwise", "points"):
+            raise ConfigError(f'motion.aggregate must be "stepwise" or "points", got {cfg.aggregate!r}')
         if cfg.grid_size < 1:
             raise ConfigError(f"motion.grid_size must be >= 1, got {cfg.grid_size}")
         self.cfg = cfg
@@ -313,11 +384,17 @@ class MotionDetector:
     def _score(self, recs: list[_Rec], ref: int) -> tuple[Frame, dict[int, MotionScore]]:
         cfg = self.cfg
         P, d_ref, owner = self._trajectories(recs, ref)
-        m, d, valid = point_motion_scores(P, cfg.window, cfg.min_valid_steps, cfg.max_step_m)
         with np.errstate(invalid="ignore"):
             near = np.isfinite(d_ref) & (d_ref < cfg.max_point_depth_m)
-        owner = np.where(valid & near, owner, 0)
-        return recs[ref].frame, mask_motion_scores(m, d, owner, cfg.tau_m, cfg.tau_d, cfg.min_points_per_mask)
+        owner = np.where(near, owner, 0)
+        if cfg.aggregate == "stepwise":
+            scores = mask_motion_scores_stepwise(P, owner, cfg.window, cfg.tau_m, cfg.tau_d, cfg.min_valid_steps,
+                                                 cfg.max_step_m, cfg.min_points_per_mask)
+        else:
+            m, d, valid = point_motion_scores(P, cfg.window, cfg.min_valid_steps, cfg.max_step_m)
+            scores = mask_motion_scores(m, d, np.where(valid, owner, 0), cfg.tau_m, cfg.tau_d,
+                                        cfg.min_points_per_mask)
+        return recs[ref].frame, scores
 
     # ---------------------------------------------------------------- API
 
