@@ -53,10 +53,11 @@ class MotionConfig:
     lk_max_level: int = 3
     fb_threshold_px: float = 1.0  # forward-backward check
     min_points_per_mask: int = 1
-    min_valid_steps: int = 3  # a point needs this many valid displacements in the window
+    min_valid_steps: int = 2  # a point needs this many valid displacements in the window
     seed_depth_margin_m: float = 0.25  # track points up to max_point_depth_m + this (they may come closer)
     depth_edge_threshold_m: float = 0.05  # tracked points on depth discontinuities get no 3D position
     max_step_m: float = 0.3  # a per-frame 3D step longer than this is a tracking slip (invalid)
+    aggregate: str = "stepwise"  # Eq. 2 over points per step ("stepwise", robust to lost tracks) | "points" (per point first)
 
 
 @dataclass
