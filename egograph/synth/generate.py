@@ -19,6 +19,7 @@ from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from egograph.io.sequence import SequenceWriter
@@ -32,6 +33,9 @@ from egograph.types import CameraIntrinsics, Frame, GroundTruthFrame, Instance, 
 
 SPLIT_ID_START = 30000  # split fragments in masks/
 PRED_ID_START = 40000  # every id in masks_pred/
+# PNG rows unfiltered, zlib level 1: ~30 % less encoder time than OpenCV's default (adaptive
+# filters, RLE) and smaller files for flat-shaded images; still lossless and deterministic
+FAST_PNG = (cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1)
 
 
 @dataclass
@@ -259,7 +263,7 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     meta = {"synth": {"preset": preset, "seed": int(seed), "options": asdict(opts),
                       "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout)}}
     writer = SequenceWriter(out, intr, name=out.name, fps=opts.fps, source=f"egograph-synth:{preset}",
-                            depth_format=opts.depth_format, extra_meta=meta)
+                            depth_format=opts.depth_format, extra_meta=meta, png_params=FAST_PNG)
     writer.write_instances(instances)
     writer.write_interactions(interactions)
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 
@@ -26,6 +27,7 @@ from egograph.types import CameraIntrinsics
 HAND_ID = -1  # instance id of hand geometry inside the renderer
 SUN = np.array([0.35, 0.25, 0.9]) / np.linalg.norm([0.35, 0.25, 0.9])
 FILL = np.array([-0.6, 0.7, 0.2]) / np.linalg.norm([-0.6, 0.7, 0.2])
+_GROW = np.ones((5, 5), np.uint8)  # 2 px margin around the projected hull of a moving mesh
 
 
 @dataclass
@@ -90,23 +92,33 @@ class Renderer:
             self._K_o3d, o3d.core.Tensor(invert_pose(T_world_camera)), self.K.width, self.K.height
         )
 
-    def _window(self, T_world_camera: np.ndarray, meshes: list[Mesh]):
-        """Image rectangle (x0, y0, x1, y1) covering the meshes, or None if none
-        is in front. Vertices behind the camera are pushed to a near plane, so
-        a mesh crossing it extends the rectangle towards its side."""
+    def _footprint(self, T_world_camera: np.ndarray, meshes: list[Mesh]) -> np.ndarray | None:
+        """Flat indices of the pixels whose rays can hit ``meshes``, or None.
+
+        Each mesh in front of the camera covers the convex hull of its projected
+        vertices (the projection of a mesh lies inside it), filled and grown by
+        2 px against vertex rounding. A mesh that reaches the near plane
+        (z <= 1 cm) or projects far outside the image covers its image
+        rectangle instead, with vertices behind pushed to the near plane."""
         W, H = self.K.width, self.K.height
-        v = np.concatenate([m.vertices for m in meshes])
-        pc = (v - T_world_camera[:3, 3]) @ T_world_camera[:3, :3]
-        if np.all(pc[:, 2] <= 0.01):
-            return None
-        z = np.maximum(pc[:, 2], 0.01)
-        u = self.K.fx * pc[:, 0] / z + self.K.cx
-        w = self.K.fy * pc[:, 1] / z + self.K.cy
-        x0, x1 = int(np.clip(np.floor(u.min()) - 1, 0, W)), int(np.clip(np.ceil(u.max()) + 2, 0, W))
-        y0, y1 = int(np.clip(np.floor(w.min()) - 1, 0, H)), int(np.clip(np.ceil(w.max()) + 2, 0, H))
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return (x0, y0, x1, y1)
+        cover = np.zeros((H, W), np.uint8)
+        far = 8 * max(W, H)
+        for m in meshes:
+            pc = (m.vertices - T_world_camera[:3, 3]) @ T_world_camera[:3, :3]
+            if np.all(pc[:, 2] <= 0.0):
+                continue
+            z = np.maximum(pc[:, 2], 0.01)
+            u = self.K.fx * pc[:, 0] / z + self.K.cx
+            v = self.K.fy * pc[:, 1] / z + self.K.cy
+            if np.any(pc[:, 2] <= 0.01) or np.abs(u).max() > far or np.abs(v).max() > far:
+                x0, x1 = int(np.clip(np.floor(u.min()) - 1, 0, W)), int(np.clip(np.ceil(u.max()) + 2, 0, W))
+                y0, y1 = int(np.clip(np.floor(v.min()) - 1, 0, H)), int(np.clip(np.ceil(v.max()) + 2, 0, H))
+                cover[y0:y1, x0:x1] = 1
+                continue
+            hull = cv2.convexHull(np.round(np.stack([u, v], 1)).astype(np.int32))
+            cv2.fillConvexPoly(cover, hull, 1)
+        idx = np.flatnonzero(cv2.dilate(cover, _GROW))
+        return idx if len(idx) else None
 
     def render(self, T_world_camera: np.ndarray, dynamic: list[tuple[int, Mesh]] = ()) -> RenderOutput:
         """Render one view. ``dynamic``: (instance id or HAND_ID, world mesh)."""
@@ -117,18 +129,15 @@ class Renderer:
         t = t.reshape(H, W)
         inst = self.static.instance[tri].reshape(H, W)
         rgb = self.static.colors[tri].reshape(H, W, 3)
-        win = self._window(T_world_camera, [m for _, m in dynamic]) if dynamic else None
-        if win is not None:
-            x0, y0, x1, y1 = win
+        idx = self._footprint(T_world_camera, [m for _, m in dynamic]) if dynamic else None
+        if idx is not None:
             dyn = _Geometry(list(dynamic))
-            sub = np.ascontiguousarray(rays.numpy()[y0:y1, x0:x1])
-            td, trid = dyn.cast(o3d.core.Tensor.from_numpy(sub))
-            td, trid = td.reshape(y1 - y0, x1 - x0), trid.reshape(y1 - y0, x1 - x0)
-            closer = td < t[y0:y1, x0:x1]  # nearest hit wins
-            trid = trid[closer]
-            t[y0:y1, x0:x1][closer] = td[closer]
-            inst[y0:y1, x0:x1][closer] = dyn.instance[trid]
-            rgb[y0:y1, x0:x1][closer] = dyn.colors[trid]
+            td, trid = dyn.cast(o3d.core.Tensor.from_numpy(rays.numpy().reshape(-1, 6)[idx]))
+            closer = td < t.reshape(-1)[idx]  # nearest hit wins
+            j, trid = idx[closer], trid[closer]
+            t.reshape(-1)[j] = td[closer]
+            inst.reshape(-1)[j] = dyn.instance[trid]
+            rgb.reshape(-1, 3)[j] = dyn.colors[trid]
         is_hand = inst == HAND_ID
         inst[is_hand] = 0
         return RenderOutput(rgb=rgb, depth=np.where(np.isfinite(t), t, np.float32(0.0)), instance=inst,
