@@ -181,8 +181,8 @@ def _npyread(path: Path, frame: int) -> np.ndarray:
         raise InputError(f"cannot read .npy ({type(e).__name__}: {e})", path, frame) from None
 
 
-def _imwrite(path: Path, img: np.ndarray) -> None:
-    if not cv2.imwrite(str(path), img):
+def _imwrite(path: Path, img: np.ndarray, params: tuple[int, ...] = ()) -> None:
+    if not cv2.imwrite(str(path), img, list(params)):
         raise OSError(f"could not write {path}")
 
 
@@ -549,6 +549,9 @@ class SequenceWriter:
 
     ``depth_format``: ``"png_mm"`` (uint16 millimetres, default) or ``"npy"``
     (float32 metres). Masks are written as uint16 PNG when ids fit, else .npy.
+    ``png_params``: extra ``cv2.imwrite`` flags for every PNG (encoder speed
+    and file size only; PNG is lossless), e.g. ``(cv2.IMWRITE_PNG_FILTER,
+    cv2.IMWRITE_PNG_FILTER_NONE, cv2.IMWRITE_PNG_COMPRESSION, 1)``.
     """
 
     def __init__(
@@ -560,6 +563,7 @@ class SequenceWriter:
         source: str = "",
         depth_format: str = "png_mm",
         extra_meta: dict | None = None,
+        png_params: tuple[int, ...] = (),
     ):
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
@@ -572,6 +576,7 @@ class SequenceWriter:
         self.source = source
         self.depth_format = depth_format
         self.extra_meta = dict(extra_meta or {})
+        self.png_params = tuple(int(p) for p in png_params)  # extra cv2.imwrite flags (speed/size only)
         (self.root / "intrinsics.json").write_text(json.dumps(intrinsics.to_dict(), indent=2) + "\n")
         self._poses = open(self.root / "poses.txt", "w")
         self._poses.write("# timestamp tx ty tz qx qy qz qw  (T_world_camera, seconds, metres)\n")
@@ -596,23 +601,23 @@ class SequenceWriter:
         if frame.index != self.num_frames:
             raise ValueError(f"frames must be written in order: got {frame.index}, expected {self.num_frames}")
         stem = frame_name(frame.index)
-        _imwrite(self._dir("rgb") / f"{stem}.png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR))
+        _imwrite(self._dir("rgb") / f"{stem}.png", cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2BGR), self.png_params)
         if frame.depth is not None:
             if self.depth_format == "png_mm":
                 d = np.nan_to_num(frame.depth, nan=0.0, posinf=0.0, neginf=0.0)
                 mm = np.clip(np.round(d * DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
-                _imwrite(self._dir("depth") / f"{stem}.png", mm)
+                _imwrite(self._dir("depth") / f"{stem}.png", mm, self.png_params)
             else:
                 np.save(self._dir("depth") / f"{stem}.npy", frame.depth.astype(np.float32))
         for folder, m in (("masks", frame.mask), ("masks_pred", pred_mask)):
             if m is None:
                 continue
             if m.min(initial=0) >= 0 and m.max(initial=0) <= 65535:
-                _imwrite(self._dir(folder) / f"{stem}.png", m.astype(np.uint16))
+                _imwrite(self._dir(folder) / f"{stem}.png", m.astype(np.uint16), self.png_params)
             else:
                 np.save(self._dir(folder) / f"{stem}.npy", m.astype(np.int32))
         if frame.hand_mask is not None:
-            _imwrite(self._dir("hands") / f"{stem}.png", frame.hand_mask.astype(np.uint8))
+            _imwrite(self._dir("hands") / f"{stem}.png", frame.hand_mask.astype(np.uint8), self.png_params)
         if frame.points_world is not None:
             np.save(self._dir("points") / f"{stem}.npy", np.asarray(frame.points_world, np.float32))
         self._poses.write(write_tum_line(frame.timestamp_ns, frame.T_world_camera) + "\n")
