@@ -81,7 +81,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--seq", type=Path, default=None, help="an existing sequence folder (skips generation)")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/egograph_bench"))
-    ap.add_argument("--tracker", default="lk", choices=["lk", "dis"])
+    ap.add_argument("--tracker", default="lk", choices=["lk", "dis", "lk+dis"])
     ap.add_argument("--mode", default="causal", choices=["causal", "lookahead"])
     ap.add_argument("--embedders", default="histhog,mobilenetv2")
     ap.add_argument("--profile", action="store_true", help="print a pyinstrument profile of each run")
