@@ -17,7 +17,8 @@ tracks x detections:
    boxes' world-axis-aligned bounds) give a lower bound of c_ij; the exact
    IoU (vectorised) is computed only where that bound is under ``max_cost``,
    then the Chamfer distance only where the bound with the exact IoU is;
-3. pairs with ``c_ij > max_cost`` never match.
+3. pairs with ``c_ij > max_cost`` never match (``max_cost_moving`` for
+   tracks flagged moving: a held object can jump further than its size).
 
 The assignment is Hungarian (``scipy.optimize.linear_sum_assignment``) on the
 dense cost matrix restricted to the tracks and detections that take part in a
@@ -224,12 +225,17 @@ def associate(
     detections: ObjectSet,
     cfg: AssociationConfig,
     tree: cKDTree | None = None,
+    moving: np.ndarray | None = None,
 ) -> AssociationResult:
     """Gate, cost (Eq. 4) and assign ``detections`` to ``tracks``.
 
     A missing embedding on either side drops the feature term for that pair
     (``s := 1``): no appearance evidence is neither a reward nor a penalty
-    beyond the geometric terms.
+    beyond the geometric terms. ``moving`` (N_tracks,) bool flags tracks
+    whose held moving flag is on: their pairs are gated by
+    ``cfg.max_cost_moving`` instead of ``cfg.max_cost`` (a carried object
+    can move further than its own size between two frames, so IoU = 0 and
+    the Chamfer term is the displacement).
     """
     nt, nd = len(tracks), len(detections)
     if nt == 0 or nd == 0:
@@ -241,6 +247,9 @@ def associate(
     )
     num_candidates = len(pairs)
     ti, dj = pairs[:, 0], pairs[:, 1]
+    limit = np.full(len(pairs), float(cfg.max_cost))
+    if moving is not None:
+        limit[np.asarray(moving, dtype=bool)[ti]] = float(cfg.max_cost_moving)
     s = feature_similarity(
         tracks.embeddings, tracks.has_embedding, detections.embeddings, detections.has_embedding, ti, dj
     )
@@ -250,18 +259,18 @@ def associate(
     # exact IoU only where an upper bound of it (world AABB overlap) can keep the cost under max_cost
     iou = iou_upper_bound(tracks, detections, ti, dj)
     lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
-    maybe = np.flatnonzero((lb <= cfg.max_cost) & (iou > 0))
+    maybe = np.flatnonzero((lb <= limit) & (iou > 0))
     iou[maybe] = iou_3d_batch(
         tracks.centers[ti[maybe]], tracks.rotations[ti[maybe]], tracks.extents[ti[maybe]],
         detections.centers[dj[maybe]], detections.rotations[dj[maybe]], detections.extents[dj[maybe]],
     )
     lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
-    live = np.flatnonzero(lb <= cfg.max_cost)
+    live = np.flatnonzero(lb <= limit)
     chamfer = np.full(len(pairs), np.inf)
     for k in live:
         chamfer[k] = tracks.clouds[ti[k]].chamfer(detections.clouds[dj[k]])
     cost = matching_cost(iou, chamfer, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
-    gated = np.flatnonzero(np.isfinite(cost) & (cost <= cfg.max_cost))
+    gated = np.flatnonzero(np.isfinite(cost) & (cost <= limit))
     matches, mcost = solve_gated_assignment(pairs[gated], cost[gated], nt, nd)
     unmatched_t = np.setdiff1d(np.arange(nt), matches[:, 0])
     unmatched_d = np.setdiff1d(np.arange(nd), matches[:, 1])

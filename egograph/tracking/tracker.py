@@ -122,7 +122,10 @@ class Tracker:
         self._steps = 0
         self._last_frame = -1
         self._alias: dict[int, int] = {}  # removed id -> kept id
+        #: diagnostics: the mask id counts each merged-away track had when it was removed
+        self.merged_away: dict[int, dict[int, int]] = {}
         self._embedding_dim: int | None = None
+        self._frame = -1  # the frame being stepped
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -175,7 +178,8 @@ class Tracker:
             [t.box for t in st], [t.cloud(n) for t in st], [t.embedding for t in st],
             cloud_centroids=np.array([t.centroid for t in st]), cloud_radii=np.array([t.radius for t in st]),
         )
-        r = associate(tsets, dsets, ac)
+        moving = np.array([t.is_moving(self._frame, self._hold) for t in st], dtype=bool)
+        r = associate(tsets, dsets, ac, moving=moving)
         matches = r.matches.copy()
         matches[:, 0] = sub[matches[:, 0]]
         return AssociationResult(
@@ -185,7 +189,11 @@ class Tracker:
 
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
         tc = self.cfg.tracker
-        return merge_tracks(self.tracks, dirty, tc.merge_voxel_size_m, tc.merge_tau, frame_index)
+        before = dict(self.tracks)  # references only: the removed tracks' counts for ``merged_away``
+        merges = merge_tracks(self.tracks, dirty, tc.merge_voxel_size_m, tc.merge_tau, frame_index)
+        for m in merges:
+            self.merged_away[m.removed_id] = dict(before[m.removed_id].mask_id_counts)
+        return merges
 
     @property
     def _merging(self) -> bool:
@@ -235,6 +243,7 @@ class Tracker:
         merge (Eq. 6). Returns the frame's :class:`FrameResult`."""
         self._check(frame, detections)
         fi = int(frame.index)
+        self._frame = fi
         dets = sorted(detections, key=_detection_key)
         timings: dict[str, float] = {}
 

@@ -1,0 +1,96 @@
+"""Tracking-quality choices (docs/tracking.md, "Quality choices"): the looser gate
+for tracks flagged moving and the merge threshold tau for partial views of big objects.
+
+Objects are voxel cells as in ``test_tracking_scenario.py``: points at cell centres
+``(ijk + 0.5) * 0.01``, so 1 cm voxel downsampling keeps them exactly.
+"""
+
+import numpy as np
+import pytest
+
+from egograph.config import Config
+from egograph.frontend.boxes import box_pca
+from egograph.observations import Detection
+from egograph.tracking.chamfer import chamfer_distance
+from egograph.tracking.merging import duplicate_count
+from egograph.tracking.tracker import Tracker
+from egograph.types import CameraIntrinsics, Frame
+
+V = 0.01
+K = CameraIntrinsics(100.0, 100.0, 50.0, 50.0, 100, 100)
+
+
+def shell(lo, hi):
+    r = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
+    g = np.stack(np.meshgrid(*r, indexing="ij"), -1).reshape(-1, 3)
+    return g[np.any((g == np.asarray(lo)) | (g == np.asarray(hi)), axis=1)]
+
+
+def pts(cells):
+    return (np.asarray(cells, dtype=np.float64) + 0.5) * V
+
+
+def det(mask_id, P, moving=False, emb=None):
+    P = np.asarray(P, dtype=np.float64)
+    return Detection(mask_id=mask_id, pixel_count=3 * len(P), bbox_2d=(0, 0, 10, 10), points=P,
+                     box=box_pca(P), embedding=emb, moving=moving)
+
+
+def frame(i):
+    T = np.eye(4)
+    T[:3, 3] = (0.0, 0.0, -2.0)
+    return Frame(i, 1000 * i, np.zeros((2, 2, 3), np.uint8), T, K)
+
+
+CUBE = shell((0, 0, 0), (1, 1, 1))  # 8 cells, 2 cm across
+JUMP = 35  # cells: 0.35 m, far more than the object's size
+
+
+def test_jump_cost_by_hand():
+    # a 2-cell cube shifted by 35 cells along x: the nearest point of every point is the one
+    # with the same y, z on the facing side, 0.35 - 0.01 or 0.35 away: mean 0.345 m both ways
+    a, b = pts(CUBE), pts(CUBE + [JUMP, 0, 0])
+    assert chamfer_distance(a, b) == pytest.approx(0.345)
+    # Eq. 4 without embeddings: 1 (IoU 0) + 2 * 0.345 = 1.69, between max_cost 1.6 and max_cost_moving 2.0
+    cfg = Config().association
+    assert cfg.max_cost < 1.0 + cfg.lambda_chamfer * 0.345 < cfg.max_cost_moving
+
+
+def _carry_then_jump(moving_before: bool, cfg: Config, wait: int = 0):
+    """Three frames at 2 cells per frame (moving or not), ``wait`` frames still, then a
+    0.35 m jump seen as a *static* detection (point tracking fails on such jumps)."""
+    tr = Tracker(cfg)
+    i = 0
+    for k in range(3):
+        tr.step(frame(i), [det(7, pts(CUBE + [2 * k, 0, 0]), moving=moving_before)])
+        i += 1
+    for _ in range(wait):
+        tr.step(frame(i), [det(7, pts(CUBE + [4, 0, 0]))])
+        i += 1
+    r = tr.step(frame(i), [det(7, pts(CUBE + [4 + JUMP, 0, 0]))])
+    return tr, r
+
+
+def test_held_object_that_jumps_keeps_its_track():
+    cfg = Config()
+    tr, r = _carry_then_jump(moving_before=True, cfg=cfg)
+    assert list(tr.tracks) == [1]
+    assert r.observations[0].track_id == 1
+    # the track is still held moving, so its points are replaced (Eq. 5), not unioned
+    np.testing.assert_allclose(tr.tracks[1].points, pts(CUBE + [4 + JUMP, 0, 0]))
+
+
+def test_the_same_jump_of_a_static_track_starts_a_new_one():
+    tr, r = _carry_then_jump(moving_before=False, cfg=Config())
+    assert sorted(tr.tracks) == [1, 2]
+    assert r.observations[0].track_id == 2
+
+
+def test_the_loose_gate_ends_with_the_moving_hold():
+    cfg = Config()
+    cfg.tracker.moving_hold_frames = 2
+    tr, _ = _carry_then_jump(moving_before=True, cfg=cfg, wait=2)  # last moving detection 3 frames before
+    assert sorted(tr.tracks) == [1, 2]
+    cfg.association.max_cost_moving = cfg.association.max_cost  # the old single gate
+    tr, _ = _carry_then_jump(moving_before=True, cfg=cfg)
+    assert sorted(tr.tracks) == [1, 2]
