@@ -76,6 +76,7 @@ class AssociationConfig:
     lambda_chamfer: float = 2.0  # per metre of symmetric mean Chamfer distance
     lambda_feat: float = 0.5
     max_cost: float = 1.6  # pairs above this cost are never assigned
+    max_cost_moving: float = 2.0  # the same, for tracks whose held moving flag is on (held objects jump per frame)
     gate_center_m: float = 1.0  # candidate pairs need centres closer than this (plus box radii)
     chamfer_samples: int = 256  # bounded point samples per cloud for Chamfer
 
