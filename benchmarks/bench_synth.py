@@ -1,52 +1,137 @@
-"""Synthetic generation speed: frames/s, ms/frame by stage, peak memory.
+"""Synthetic generation speed: frames/s, ms/frame by stage, CPU time, peak memory.
 
-    python benchmarks/bench_synth.py [--preset apartment] [--frames 300] [--size 512x512]
+    python benchmarks/bench_synth.py [--preset apartment] [--frames 300,1000] [--size 512x512] [--profile]
 
-Prints measured figures only (no pass/fail). ``render`` covers scene
-updates and ray casting, ``degrade`` the noise models, masks_pred, points
-and GT bookkeeping, ``write_wait`` the time the generator waited for the
-PNG-writer thread (encoding overlaps rendering).
+Prints measured figures only (no pass/fail). Each frame count runs in a
+fresh process, so its peak RSS is its own (flat memory: the same peak at
+300 and 1000 frames). Generation is a pipeline of three threads, so the
+stage times overlap and add up to more than the wall time:
+
+- ``render``: scene updates and ray casting (open3d, all cores);
+- ``degrade``: masks_pred, noise models, sparse points, GT bookkeeping;
+- ``write``: PNG/npy encoding and the GT files (writer thread);
+- ``write_wait``: time the degrade stage waited for the writer.
+
+``CPU`` is user + system time of the whole process (all threads) per
+frame: on a shared machine it is the figure to compare, wall time depends
+on the load (the load average is printed). ``--profile`` adds a profile of
+the building blocks, each timed alone (process CPU time) on every 10th frame.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
-import tracemalloc
 from pathlib import Path
 
-from egograph.synth import generate
+
+def _cpu_s() -> float:
+    self_, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return self_.ru_utime + self_.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def run_one(preset: str, frames: int, size: tuple[int, int], seed: int) -> dict:
+    """Generate once in this process; the figures as a dict."""
+    from egograph.synth import generate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cpu0, t0 = _cpu_s(), time.perf_counter()
+        info = generate(preset, seed, Path(tmp) / "seq", frames=frames, size=size, progress=False)
+        wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu0
+        size_mb = sum(p.stat().st_size for p in (Path(tmp) / "seq").rglob("*") if p.is_file()) / 1e6
+    n = info.num_frames
+    return {"frames": n, "objects": info.num_objects, "interactions": info.num_interactions,
+            "fps": n / wall, "wall_ms": 1000 * wall / n, "cpu_ms": 1000 * cpu / n, "stages_ms": info.timings_ms,
+            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "kb_per_frame": 1000 * size_mb / n,
+            "load": os.getloadavg()[0]}
+
+
+def profile(preset: str, frames: int, size: tuple[int, int], seed: int, every: int = 10) -> dict[str, float]:
+    """CPU ms of each building block on every ``every``-th frame, each timed alone."""
+    import cv2
+    import numpy as np
+
+    from egograph.io.sequence import box_to_json
+    from egograph.synth.degrade import IdAllocator, degrade_masks
+    from egograph.synth.generate import FAST_PNG, _PredIds, _render_frames, _StageClock, build, make_intrinsics, sample_points
+    from egograph.synth.presets import resolve_options
+    from egograph.synth.render import Renderer
+
+    opts = resolve_options(preset, frames, size, {})
+    layout, script = build(opts, seed, preset)
+    renderer = Renderer(make_intrinsics(opts))
+    rng = np.random.default_rng(0)
+    ids = IdAllocator(40000)
+    relabel = _PredIds(ids, rng)
+    acc: dict[str, float] = {}
+
+    def timed(key, fn, *a, **k):
+        c0 = time.process_time()
+        out = fn(*a, **k)
+        acc[key] = acc.get(key, 0.0) + time.process_time() - c0
+        return out
+
+    stream = _render_frames(layout, script, renderer, _StageClock())
+    n = 0
+    for f in range(len(script)):
+        rf = timed("render (whole stage)", next, stream)
+        if f % every:
+            continue
+        n += 1
+        rays = timed("  pinhole rays", renderer.rays, rf.T_clean)
+        timed("  cast_rays, static scene", renderer.static.scene.cast_rays, rays)
+        o = rf.out
+        hand = o.hand > 0
+        pred = timed("masks_pred (degrade_masks)", degrade_masks, o.instance, rng, ids, relabel=relabel, p_drop=0.12,
+                     p_morph=0.5, p_split=0.08, p_merge=0.08, max_morph_px=3, min_area=20, exclude=hand)
+        timed("sparse points", sample_points, o.depth, hand, renderer.rays_cam, rf.T_clean, opts.points_per_frame, rng)
+        timed("visible counts", np.bincount, o.instance.ravel())
+        images = {"rgb": cv2.cvtColor(o.rgb, cv2.COLOR_RGB2BGR), "depth": np.round(o.depth * 1000).astype(np.uint16),
+                  "masks": o.instance.astype(np.uint16), "masks_pred": pred.astype(np.uint16), "hands": o.hand}
+        for name, img in images.items():
+            timed(f"PNG {name}", cv2.imencode, ".png", img, list(FAST_PNG))
+            timed(f"PNG {name} (OpenCV default)", cv2.imencode, ".png", img)
+        timed("box JSON, all boxes (uncached)", lambda: [box_to_json(i, b) for i, b in rf.boxes.items()])
+    out = {k: 1000 * v / n for k, v in acc.items()}
+    out["render (whole stage)"] = 1000 * acc["render (whole stage)"] / len(script)
+    out["  shading, composite, moving meshes"] = (out["render (whole stage)"] - out["  pinhole rays"]
+                                                 - out["  cast_rays, static scene"])
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="apartment")
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--frames", default="300,1000", help="comma-separated frame counts, one process each")
     ap.add_argument("--size", default="512x512")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--tracemalloc", action="store_true", help="also trace Python allocations (slower)")
+    ap.add_argument("--profile", action="store_true", help="also profile the building blocks (CPU ms/frame)")
+    ap.add_argument("--one", type=int, help=argparse.SUPPRESS)  # internal: run one count, print JSON
     a = ap.parse_args()
-    w, h = (int(v) for v in a.size.lower().split("x"))
-    with tempfile.TemporaryDirectory() as tmp:
-        if a.tracemalloc:
-            tracemalloc.start()
-        t0 = time.perf_counter()
-        cpu0 = time.process_time()
-        info = generate(a.preset, a.seed, Path(tmp) / "seq", frames=a.frames, size=(w, h), progress=False)
-        wall = time.perf_counter() - t0
-        cpu = time.process_time() - cpu0
-        size_mb = sum(p.stat().st_size for p in (Path(tmp) / "seq").rglob("*") if p.is_file()) / 1e6
-        peak_py = tracemalloc.get_traced_memory()[1] / 1e6 if a.tracemalloc else float("nan")
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"preset {a.preset}  {info.num_frames} frames at {w}x{h}, {info.num_objects} objects, "
-          f"{info.num_interactions} interactions")
-    print(f"generation: {info.num_frames / wall:.1f} frames/s  ({1000 * wall / info.num_frames:.1f} ms/frame wall, "
-          f"{1000 * cpu / info.num_frames:.1f} ms/frame CPU)")
-    print("per frame: " + ", ".join(f"{k} {v:.1f} ms" for k, v in info.timings_ms.items()))
-    print(f"peak RSS {rss:.0f} MB" + (f", peak traced Python allocations {peak_py:.0f} MB" if a.tracemalloc else ""))
-    print(f"output {size_mb:.1f} MB ({size_mb / info.num_frames * 1000:.0f} kB/frame)")
+    size = tuple(int(v) for v in a.size.lower().split("x"))
+    if a.one:
+        print(json.dumps(run_one(a.preset, a.one, size, a.seed)))
+        return
+    print(f"preset {a.preset} at {size[0]}x{size[1]}, seed {a.seed}, {os.cpu_count()} CPUs")
+    for n in (int(v) for v in a.frames.split(",")):
+        cmd = [sys.executable, __file__, "--one", str(n), "--preset", a.preset, "--size", a.size, "--seed", str(a.seed)]
+        r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+        st = r["stages_ms"]
+        print(f"{r['frames']} frames ({r['objects']} objects, {r['interactions']} interactions), load {r['load']:.1f}: "
+              f"{r['fps']:.1f} frames/s, {r['wall_ms']:.1f} ms/frame wall, {r['cpu_ms']:.1f} ms/frame CPU, "
+              f"peak RSS {r['peak_rss_mb']:.0f} MB, {r['kb_per_frame']:.0f} kB/frame")
+        print("  stages (ms/frame, overlapping threads): "
+              + ", ".join(f"{k} {st[k]:.1f}" for k in ("render", "degrade", "write", "write_wait")))
+    if a.profile:
+        print("profile, CPU ms/frame of each block timed alone (every 10th frame of 300):")
+        for k, v in profile(a.preset, 300, size, a.seed).items():
+            print(f"  {k:38s} {v:6.2f}")
 
 
 if __name__ == "__main__":

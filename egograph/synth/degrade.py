@@ -81,31 +81,35 @@ def degrade_masks(mask: np.ndarray, rng: np.random.Generator, ids: IdAllocator, 
     H, W = mask.shape
     order = []
     m = max_morph_px + 1
-    for lab, sl in enumerate(ndimage.find_objects(np.maximum(mask, 0)), start=1):
+    pos = np.maximum(mask, 0)
+    area = np.bincount(pos.ravel())
+    for lab, sl in enumerate(ndimage.find_objects(pos), start=1):
         if sl is None:
+            continue
+        if int(area[lab]) < max(min_area, 1) or rng.random() < p_drop:
             continue
         y0, y1 = max(sl[0].start - m, 0), min(sl[0].stop + m, H)
         x0, x1 = max(sl[1].start - m, 0), min(sl[1].stop + m, W)
-        crop = (mask[y0:y1, x0:x1] == lab).astype(np.uint8)
-        if int(crop.sum()) < max(min_area, 1) or rng.random() < p_drop:
-            continue
+        under = mask[y0:y1, x0:x1]
+        crop = (under == lab).view(np.uint8)
         if rng.random() < p_morph:
             r = int(rng.integers(1, max_morph_px + 1))
             crop = cv2.erode(crop, kernel[r]) if rng.random() < 0.6 else cv2.dilate(crop, kernel[r])
-        cy, cx = np.nonzero(crop)
-        if len(cy) == 0:
+        n = cv2.countNonZero(crop)
+        if n == 0:
             continue
         oid = int(lab) if relabel is None else relabel(int(lab))
         region = out[y0:y1, x0:x1]
         # dilation grows into background only, never over another object
-        free = (region[cy, cx] == 0) & np.isin(mask[y0:y1, x0:x1][cy, cx], (0, lab))
+        free = crop.view(bool) & (region == 0) & ((under == 0) | (under == lab))
         if exclude is not None:
-            free &= ~exclude[y0:y1, x0:x1][cy, cx]
-        vals = np.full(len(cy), oid, out.dtype)
-        if len(cy) > 40 and rng.random() < p_split:
-            side = _split_line(cy, cx, rng)
-            vals[side] = ids.new(int(lab))
-        region[cy[free], cx[free]] = vals[free]
+            free &= ~exclude[y0:y1, x0:x1]
+        region[free] = oid
+        if n > 40 and rng.random() < p_split:
+            cy, cx = np.nonzero(crop)
+            side = np.zeros_like(free)
+            side[cy, cx] = _split_line(cy, cx, rng)
+            region[free & side] = ids.new(int(lab))
         order.append((oid, (y0, y1, x0, x1)))
     if p_merge > 0 and len(order) > 1:
         for oid, (y0, y1, x0, x1) in order:

@@ -127,8 +127,8 @@ class Renderer:
         rays = self.rays(T_world_camera)
         t, tri = self.static.cast(rays)
         t = t.reshape(H, W)
-        inst = self.static.instance[tri].reshape(H, W)
-        rgb = self.static.colors[tri].reshape(H, W, 3)
+        inst = np.take(self.static.instance, tri).reshape(H, W)  # np.take: ~4x faster than fancy indexing
+        rgb = np.take(self.static.colors, tri, axis=0).reshape(H, W, 3)
         idx = self._footprint(T_world_camera, [m for _, m in dynamic]) if dynamic else None
         if idx is not None:
             dyn = _Geometry(list(dynamic))
@@ -136,8 +136,8 @@ class Renderer:
             closer = td < t.reshape(-1)[idx]  # nearest hit wins
             j, trid = idx[closer], trid[closer]
             t.reshape(-1)[j] = td[closer]
-            inst.reshape(-1)[j] = dyn.instance[trid]
-            rgb.reshape(-1, 3)[j] = dyn.colors[trid]
+            inst.reshape(-1)[j] = np.take(dyn.instance, trid)
+            rgb.reshape(-1, 3)[j] = np.take(dyn.colors, trid, axis=0)
         is_hand = inst == HAND_ID
         inst[is_hand] = 0
         return RenderOutput(rgb=rgb, depth=np.where(np.isfinite(t), t, np.float32(0.0)), instance=inst,
