@@ -1,0 +1,119 @@
+"""``ObjectMapper``: the whole method on frames you feed it one by one.
+
+The front end (masks -> 3D detections, motion, appearance), the tracker
+(Eq. 4-6) and the GTSAM back end, composed, with no files involved::
+
+    mapper = ObjectMapper(intrinsics, mode="online")
+    for frame in my_frames:                 # egograph.types.Frame
+        for result in mapper.add(frame):    # FrameResult of each frame now complete
+            ...
+    mapper.finish()
+    for obj in mapper.objects():            # TrackState: box, moving, points, ...
+        print(obj.track_id, obj.box.center)
+
+With the look-ahead motion window (offline, as in the paper) a frame's result
+comes ``motion.window`` frames later; with the causal window (default) at once.
+``egograph run`` (:func:`egograph.pipeline.run_sequence`) is this loop plus a
+sequence reader, the run folder writer, checkpoints and fault handling.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Iterator
+
+from egograph.config import Config
+from egograph.observations import Detection, FrameResult, TrackState, TrackSummary
+from egograph.types import CameraIntrinsics, Frame
+
+
+class ObjectMapper:
+    """Front end + tracker + estimator for one camera.
+
+    ``mode``: ``heuristic`` (the paper's tracker alone), ``online``,
+    ``online-slam`` or ``offline`` (see :mod:`egograph.backend`); ``None`` takes
+    ``config.pipeline.mode``. The sparse variant is selected by
+    ``config.pipeline.variant = "sparse"`` (it needs ``source``/``meta`` of the
+    sequence for its hand and mask sources).
+    """
+
+    def __init__(
+        self,
+        intrinsics: CameraIntrinsics,
+        config: Config | None = None,
+        mode: str | None = None,
+        source=None,
+        meta: dict | None = None,
+    ):
+        from egograph.pipeline import check_config, make_tracker
+
+        cfg = config or Config()
+        if mode is not None:
+            cfg.pipeline.mode = mode
+        check_config(cfg)
+        self.config = cfg
+        self.mode = cfg.pipeline.mode
+        if cfg.pipeline.variant == "sparse":
+            from egograph.sparse.frontend import SparseFrontEnd
+            from egograph.sparse.tracker import SparseTracker
+
+            self.frontend = SparseFrontEnd(cfg, intrinsics, source=source, meta=meta or {})
+            self.tracker = SparseTracker(cfg, meta=meta or {})
+        else:
+            from egograph.frontend.frontend import FrontEnd
+
+            self.frontend = FrontEnd(cfg, intrinsics, source=source)
+            self.tracker = make_tracker(cfg)
+        self.last_frame = -1
+        self.final = None
+        self.estimator = None
+        if self.mode != "heuristic":
+            from egograph.backend import make_estimator
+
+            self.estimator = make_estimator(self.mode, cfg)
+
+    def step(self, frame: Frame, detections: list[Detection], timings: dict[str, float] | None = None,
+             backend_update=None) -> FrameResult:
+        """Track one frame's detections and, with a back end, estimate the map;
+        the tracker then adopts the graph's estimates. ``backend_update`` (a
+        callable ``result -> estimates``) replaces ``estimator.update`` (the
+        pipeline passes one that journals and contains faults)."""
+        result = self.tracker.step(frame, detections)
+        self.last_frame = int(frame.index)
+        timings = dict(timings or {})
+        timings.update(result.timings_ms)
+        if self.estimator is not None:
+            t0 = time.perf_counter()
+            estimates = (backend_update or self.estimator.update)(result)
+            self.tracker.apply_estimates(estimates or {})
+            result.T_world_camera = self.estimator.camera_pose(frame.index)
+            result.tracks = self.tracker.states(frame.index)
+            timings["backend"] = (time.perf_counter() - t0) * 1e3
+        result.timings_ms = timings
+        return result
+
+    def add(self, frame: Frame) -> list[FrameResult]:
+        """Feed one frame; returns the results of the frames that are now
+        complete (none, one, or more at the end of a look-ahead window)."""
+        return [self.step(f, d, dict(self.frontend.last_timings_ms or {})) for f, d in self.frontend.push(frame)]
+
+    def finish(self) -> list[FrameResult]:
+        """The frames still buffered by the motion window, then the back end's
+        final estimate (batch smoothing in ``offline``) adopted by the map."""
+        out = [self.step(f, d, dict(self.frontend.last_timings_ms or {})) for f, d in self.frontend.finish()]
+        if self.estimator is not None:
+            self.final = self.estimator.finalize()
+            self.tracker.apply_estimates(self.final.objects)
+        return out
+
+    def run(self, frames) -> Iterator[FrameResult]:
+        for frame in frames:
+            yield from self.add(frame)
+        yield from self.finish()
+
+    def objects(self, frame_index: int | None = None) -> list[TrackState]:
+        """Every object in the map now (out-of-view ones included)."""
+        return self.tracker.states(self.last_frame if frame_index is None else frame_index)
+
+    def summaries(self) -> list[TrackSummary]:
+        return self.tracker.summaries()
