@@ -88,7 +88,7 @@ class TrackerConfig:
     max_points_per_track: int = 20000
     merge: bool = True
     merge_voxel_size_m: float = 0.03  # voxels V(P) of Eq. 6
-    merge_tau: float = 0.3  # tau of Eq. 6
+    merge_tau: float = 0.01  # tau of Eq. 6 (its ratio is at most |V_small| / (|V_small| + |V_big|); docs/tracking.md)
     merge_every: int = 1  # frames between merge checks
     moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
     # OSNOM-style Lift-Match-Keep baseline (pipeline.tracker = "osnom"): one 3D point per object
