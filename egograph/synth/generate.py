@@ -241,7 +241,7 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     layout, script = build(opts, seed, preset)
     N = len(script)
     intr = make_intrinsics(opts)
-    renderer = Renderer(intr)
+    renderer = Renderer(intr, backend=opts.renderer)
     streams = np.random.SeedSequence([int(seed), zlib.crc32(preset.encode()), 7]).spawn(5)
     r_depth, r_mask, r_pred, r_pose, r_pts = (np.random.default_rng(s) for s in streams)
     poses_degraded = opts.pose_drift or opts.pose_jitter
@@ -261,7 +261,8 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     interactions = [Interaction(h.instance_id, h.grasp, h.release, "right") for h in script.held]
 
     meta = {"synth": {"preset": preset, "seed": int(seed), "options": asdict(opts),
-                      "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout)}}
+                      "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout),
+                      "renderer": renderer.backend}}
     writer = SequenceWriter(out, intr, name=out.name, fps=opts.fps, source=f"egograph-synth:{preset}",
                             depth_format=opts.depth_format, extra_meta=meta, png_params=FAST_PNG)
     writer.write_instances(instances)

@@ -33,6 +33,7 @@ class SynthOptions:
     points_per_frame: int = 300  # sparse world points in points/ (0 = none)
     pred_masks: bool = True  # masks_pred/ (degraded GT masks, unstable ids)
     depth_format: str = "png_mm"
+    renderer: str = "auto"  # raster (numba z-buffer) | raycast (open3d Embree) | auto: raster when numba is installed
     # degradations of what the tracker reads (GT stays clean)
     depth_noise: bool = False
     depth_noise_k: float = 0.0015  # sigma = k z^2 (m)

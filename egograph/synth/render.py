@@ -1,15 +1,21 @@
-"""Ray-cast rendering of a synthetic scene with open3d's RaycastingScene.
+"""Rendering of a synthetic scene: z-buffer rasterisation or ray casting.
 
-The static scene (room shell, furniture, every object at rest) is one
-Embree BVH, rebuilt only when an object is picked up or put down. The few
-moving meshes (the hand, a carried object) go into a small per-frame scene
-that is cast only over their projected image rectangle; the two are
-composited by nearest hit. Rays come from ``create_rays_pinhole`` with
-camera-frame directions ``K^-1 [u, v, 1]`` (z = 1), so ``t_hit`` is the
-z-depth directly.
+Two back ends give the same images (they differ only on pixel centres that
+lie on a triangle edge, and where coplanar faces of different colour
+coincide):
+
+- ``raster`` (default when numba is installed): the z-buffer rasteriser of
+  :mod:`egograph.synth.raster`, ~6x less CPU than ray casting.
+- ``raycast``: open3d's ``RaycastingScene`` (Embree). The static scene (room
+  shell, furniture, every object at rest) is one BVH, rebuilt only when an
+  object is picked up or put down. The few moving meshes (the hand, a
+  carried object) go into a small per-frame scene cast only over the convex
+  hull of their projection, composited by nearest hit. Rays come from
+  ``create_rays_pinhole`` with camera-frame directions ``K^-1 [u, v, 1]``
+  (z = 1), so ``t_hit`` is the z-depth directly.
 
 Shading is flat and two-sided, computed once per triangle (ambient + a sun
-+ a fill light), so a pixel costs one ray and one table look-up.
++ a fill light), so a pixel costs one table look-up.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import cv2
 import numpy as np
 import open3d as o3d
 
+from egograph.errors import ConfigError
 from egograph.geometry import invert_pose
 from egograph.synth.shapes import Mesh, concat
 from egograph.types import CameraIntrinsics
@@ -47,18 +54,25 @@ def shade_triangles(mesh: Mesh) -> np.ndarray:
     return np.clip(mesh.colors * k[:, None] * 255.0 + 0.5, 0, 255).astype(np.uint8)
 
 
-class _Geometry:
-    """One RaycastingScene holding ``items`` merged into a single triangle mesh,
-    with per-triangle instance id and colour tables (last row: misses)."""
+class _Tables:
+    """``items`` merged into one triangle mesh, with per-triangle instance id
+    and colour tables whose last row stands for a miss (instance 0, black)."""
 
     def __init__(self, items: list[tuple[int, Mesh]]):
-        merged = concat([m for _, m in items])
-        self.scene = o3d.t.geometry.RaycastingScene()
-        self.scene.add_triangles(merged.to_o3d())
-        self.num = merged.num_triangles
+        self.mesh = concat([m for _, m in items])
+        self.num = self.mesh.num_triangles
         counts = [m.num_triangles for _, m in items]
         self.instance = np.append(np.repeat(np.array([i for i, _ in items], np.int32), counts), np.int32(0))
-        self.colors = np.concatenate([shade_triangles(merged), np.zeros((1, 3), np.uint8)])  # misses are black
+        self.colors = np.concatenate([shade_triangles(self.mesh), np.zeros((1, 3), np.uint8)])
+
+
+class _Geometry(_Tables):
+    """The tables and an open3d RaycastingScene of the merged mesh."""
+
+    def __init__(self, items: list[tuple[int, Mesh]]):
+        super().__init__(items)
+        self.scene = o3d.t.geometry.RaycastingScene()
+        self.scene.add_triangles(self.mesh.to_o3d())
 
     def cast(self, rays: o3d.core.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """(t (N,) float32 with inf on a miss, triangle row (N,), ``num`` on a miss)."""
@@ -67,8 +81,33 @@ class _Geometry:
         return r["t_hit"].numpy().reshape(-1), np.minimum(prim, np.uint32(self.num))
 
 
+def has_numba() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+RENDERERS = ("auto", "raster", "raycast")
+
+
+def resolve_renderer(name: str) -> str:
+    """``raster`` or ``raycast`` for a requested back end (``auto``: raster when numba is installed)."""
+    if name not in RENDERERS:
+        raise ConfigError(f"unknown synth renderer {name!r}; valid: {', '.join(RENDERERS)}")
+    if name == "auto":
+        return "raster" if has_numba() else "raycast"
+    if name == "raster" and not has_numba():
+        raise ConfigError("synth renderer 'raster' needs numba (pip install numba); or use renderer='raycast'")
+    return name
+
+
 class Renderer:
-    def __init__(self, intrinsics: CameraIntrinsics):
+    """Renders views of a static scene plus a few moving meshes (see the module docstring)."""
+
+    def __init__(self, intrinsics: CameraIntrinsics, backend: str = "auto"):
+        self.backend = resolve_renderer(backend)
         self.K = intrinsics
         # open3d puts pixel centres at u + 0.5; egograph (OpenCV) at integer u
         K = intrinsics.K.copy()
@@ -80,11 +119,11 @@ class Renderer:
         self.rays_cam = np.stack(
             [(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, np.ones_like(u)], -1
         ).astype(np.float32)  # (H, W, 3), z = 1
-        self.static: _Geometry | None = None
+        self.static: _Tables | None = None
 
     def set_static(self, items: list[tuple[int, Mesh]]) -> None:
         """(Re)build the static scene from (instance id, world-frame mesh) pairs."""
-        self.static = _Geometry(items)
+        self.static = _Tables(items) if self.backend == "raster" else _Geometry(items)
 
     def rays(self, T_world_camera: np.ndarray) -> o3d.core.Tensor:
         """(H, W, 6) rays: origin, direction with camera-frame z = 1."""
@@ -123,6 +162,35 @@ class Renderer:
     def render(self, T_world_camera: np.ndarray, dynamic: list[tuple[int, Mesh]] = ()) -> RenderOutput:
         """Render one view. ``dynamic``: (instance id or HAND_ID, world mesh)."""
         assert self.static is not None, "set_static first"
+        if self.backend == "raster":
+            return self._rasterize(T_world_camera, dynamic)
+        return self._raycast(T_world_camera, dynamic)
+
+    def _rasterize(self, T_world_camera: np.ndarray, dynamic) -> RenderOutput:
+        from egograph.synth.raster import rasterize
+
+        W, H = self.K.width, self.K.height
+        R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
+        k = self.K
+        zbuf = np.full((H, W), np.inf)
+        ids = np.full((H, W), np.iinfo(np.int32).max, np.int32)
+        st = self.static
+        rasterize((st.mesh.vertices - t) @ R, st.mesh.triangles, k.fx, k.fy, k.cx, k.cy, zbuf, ids, 0)
+        instance, colors = st.instance, st.colors
+        if dynamic:
+            dyn = _Tables(list(dynamic))
+            rasterize((dyn.mesh.vertices - t) @ R, dyn.mesh.triangles, k.fx, k.fy, k.cx, k.cy, zbuf, ids, st.num)
+            instance = np.concatenate([st.instance[:-1], dyn.instance])  # one miss row, last
+            colors = np.concatenate([st.colors[:-1], dyn.colors])
+        tri = np.minimum(ids.reshape(-1), len(instance) - 1)
+        inst = np.take(instance, tri).reshape(H, W)
+        is_hand = inst == HAND_ID
+        inst[is_hand] = 0
+        return RenderOutput(rgb=np.take(colors, tri, axis=0).reshape(H, W, 3),
+                            depth=np.where(np.isfinite(zbuf), zbuf, 0.0).astype(np.float32), instance=inst,
+                            hand=is_hand.view(np.uint8))
+
+    def _raycast(self, T_world_camera: np.ndarray, dynamic) -> RenderOutput:
         W, H = self.K.width, self.K.height
         rays = self.rays(T_world_camera)
         t, tri = self.static.cast(rays)
