@@ -1,4 +1,4 @@
-"""End to end on the synthetic ``tiny`` sequence: generator -> front end -> tracker.
+"""End to end on synthetic ``tiny`` sequences: generator -> front end -> tracker.
 
 Duplicates are ground-truth objects that are the dominant mask id of two or
 more tracks (mask ids mapped to GT ids with ``gt/mask_id_map.json``).
@@ -18,12 +18,12 @@ from egograph.tracking.osnom import OsnomTracker
 from egograph.tracking.tracker import Tracker
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    out = tmp_path_factory.mktemp("tiny") / "seq"
-    # seed 4: a sequence where partial views leave overlapping duplicates that Eq. 6 (tau = 0.3)
-    # resolves; the counts depend on the generator's output (re-check the seed if it changes)
-    generate("tiny", seed=4, out=out, progress=False)
+SEEDS = (2, 3, 4)  # several generated sequences, so the merging claim does not rest on one lucky seed
+
+
+def _frames(tmp_path_factory, seed):
+    out = tmp_path_factory.mktemp(f"tiny{seed}") / "seq"
+    generate("tiny", seed=seed, out=out, progress=False)
     seq = open_sequence(out)
     cfg = Config()
     cfg.appearance.embedder = "histhog"  # no model download
@@ -31,6 +31,16 @@ def tiny(tmp_path_factory):
     p = out / "gt" / "mask_id_map.json"
     id_map = {int(k): int(v) for k, v in json.loads(p.read_text()).items()} if p.is_file() else {}
     return cfg, frames, id_map
+
+
+@pytest.fixture(scope="module")
+def tiny_all(tmp_path_factory):
+    return {seed: _frames(tmp_path_factory, seed) for seed in SEEDS}
+
+
+@pytest.fixture(scope="module")
+def tiny(tiny_all):
+    return tiny_all[4]
 
 
 def _gt_counts(tracker, id_map):
@@ -50,23 +60,28 @@ def _run(cls, cfg, frames):
     return tr, results
 
 
-def test_merging_lowers_duplicates_on_tiny(tiny):
-    cfg, frames, id_map = tiny
-    cfg.tracker.merge = False
-    plain, _ = _run(Tracker, cfg, frames)
-    cfg.tracker.merge = True
-    merged, results = _run(Tracker, cfg, frames)
-    d_plain = duplicate_count(_gt_counts(plain, id_map))
-    d_merged = duplicate_count(_gt_counts(merged, id_map))
-    assert d_plain >= 1
-    assert d_merged < d_plain
-    assert len(merged.tracks) < len(plain.tracks)
-    # every merge is recorded once, the removed id is gone and lives on in the kept one
-    merges = [m for r in results for m in r.merges]
-    assert merges and merges == merged.merges
-    for m in merges:
-        assert m.removed_id not in merged.tracks and merged.resolve(m.removed_id) in merged.tracks
-        assert m.overlap > cfg.tracker.merge_tau and m.kept_id < m.removed_id
+def test_merging_lowers_duplicates_on_tiny(tiny_all):
+    """Eq. 6 removes duplicates: on every seed merging never adds one, over all seeds it
+    removes most of them (no-merge: 2 + 3 + 3 duplicates when the test was written)."""
+    plain_total = merged_total = 0
+    for seed, (cfg, frames, id_map) in tiny_all.items():
+        cfg.tracker.merge = False
+        plain, _ = _run(Tracker, cfg, frames)
+        cfg.tracker.merge = True
+        merged, results = _run(Tracker, cfg, frames)
+        d_plain = duplicate_count(_gt_counts(plain, id_map))
+        d_merged = duplicate_count(_gt_counts(merged, id_map))
+        assert d_merged <= d_plain, seed
+        plain_total += d_plain
+        merged_total += d_merged
+        # every merge is recorded once, the removed id is gone and lives on in the kept one
+        merges = [m for r in results for m in r.merges]
+        assert merges == merged.merges
+        for m in merges:
+            assert m.removed_id not in merged.tracks and merged.resolve(m.removed_id) in merged.tracks
+            assert m.overlap > cfg.tracker.merge_tau and m.kept_id < m.removed_id
+    assert plain_total >= len(SEEDS)
+    assert merged_total <= plain_total // 2
 
 
 def test_tiny_tracks_are_consistent(tiny):

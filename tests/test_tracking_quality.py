@@ -94,3 +94,38 @@ def test_the_loose_gate_ends_with_the_moving_hold():
     cfg.association.max_cost_moving = cfg.association.max_cost  # the old single gate
     tr, _ = _carry_then_jump(moving_before=True, cfg=cfg)
     assert sorted(tr.tracks) == [1, 2]
+
+
+def _slab_then_corner(tau: float):
+    """A 60 x 20 x 10 cell slab seen whole (frames 0-2), then only a 9 x 9 cell corner
+    of its top face with an unrelated embedding (frame 3). The corner lies on the slab's
+    surface but its symmetric Chamfer to the whole slab is large (the slab's far points),
+    so Eq. 4 starts a new track; Eq. 6 must then decide."""
+    cfg = Config()
+    cfg.tracker.merge_tau = tau
+    slab = shell((0, 0, 0), (59, 19, 9))
+    corner = np.array([(i, j, 9) for i in range(9) for j in range(9)])
+    eA, eB = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    tr = Tracker(cfg)
+    for i in range(3):
+        tr.step(frame(i), [det(1, pts(slab), emb=eA)])
+    r = tr.step(frame(3), [det(1, pts(corner), emb=eB)])
+    return tr, r
+
+
+def test_corner_of_a_big_track_merges_at_the_default_tau():
+    tr, r = _slab_then_corner(Config().tracker.merge_tau)
+    (m,) = r.merges
+    assert (m.kept_id, m.removed_id) == (1, 2)
+    # 3 cm voxels: the corner covers 3 x 3 voxels of the top layer, all shared with the slab;
+    # the slab's shell occupies the 20 x 7 x 4 voxel grid minus its 18 x 5 x 2 interior = 380.
+    # Eq. 6: (9 + 380 - 380) / (9 + 380) = 9 / 389
+    assert m.overlap == pytest.approx(9.0 / 389.0)
+    assert list(tr.tracks) == [1]
+    assert duplicate_count({t.track_id: t.mask_id_counts for t in tr.tracks.values()}) == 0
+
+
+def test_corner_of_a_big_track_stays_a_duplicate_at_tau_0_3():
+    tr, r = _slab_then_corner(0.3)
+    assert not r.merges and sorted(tr.tracks) == [1, 2]
+    assert duplicate_count({t.track_id: t.mask_id_counts for t in tr.tracks.values()}) == 1
