@@ -44,7 +44,9 @@ class SynthInfo:
     num_objects: int
     num_interactions: int
     path: Path
-    timings_ms: dict[str, float] = field(default_factory=dict)  # mean per frame
+    # mean ms per frame: stage wall times (render, degrade, write, write_wait; the stages overlap),
+    # their threads' CPU times (render_cpu, degrade_cpu, write_cpu), total wall and process CPU
+    timings_ms: dict[str, float] = field(default_factory=dict)
 
 
 def layout_spec(opts: SynthOptions) -> LayoutSpec:
@@ -164,20 +166,23 @@ def _render_frames(layout: Layout, script: Script, renderer: Renderer, clock: "_
 
 
 class _StageClock:
-    """Wall-clock seconds spent per stage (each stage runs in one thread)."""
+    """Seconds spent per stage, wall clock and CPU time of the stage's thread
+    (each stage runs in one thread)."""
 
     STAGES = ("render", "degrade", "write", "write_wait")
 
     def __init__(self):
         self.total = dict.fromkeys(self.STAGES, 0.0)
+        self.cpu = dict.fromkeys(self.STAGES, 0.0)
 
     @contextmanager
     def __call__(self, stage: str):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             yield
         finally:
             self.total[stage] += time.perf_counter() - t0
+            self.cpu[stage] += time.thread_time() - c0
 
 
 class _Prefetch:
@@ -332,7 +337,8 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
         json.dumps({str(k): v for k, v in sorted(mapping.items())}, separators=(",", ":")) + "\n")
     writer.close()
     ms = 1000.0 / max(N, 1)
-    timings = {k: clock.total[k] * ms for k in ("render", "degrade", "write", "write_wait")}
+    timings = {k: clock.total[k] * ms for k in clock.STAGES}
+    timings.update({f"{k}_cpu": clock.cpu[k] * ms for k in ("render", "degrade", "write")})
     timings.update(total=wall * ms, cpu=cpu * ms)
     return SynthInfo(N, len(layout.objects), len(interactions), out, timings)
 
