@@ -101,3 +101,35 @@ def test_pose_jitter_does_not_accumulate():
     err = out[:, :3, 3] - _straight_walk(400, 0.05)[:, :3, 3]
     assert np.std(err) == pytest.approx(0.003, rel=0.15)
     assert abs(err[-50:].mean()) < 0.002
+
+
+def test_prefetch_keeps_order_reraises_and_stops_early():
+    from egograph.synth.generate import _Prefetch
+
+    assert list(_Prefetch(iter(range(50)), depth=2)) == list(range(50))
+
+    def failing():
+        yield 1
+        raise ValueError("render failed at frame 1")
+
+    p = _Prefetch(failing(), depth=2)
+    it = iter(p)
+    assert next(it) == 1
+    with pytest.raises(ValueError, match="frame 1"):
+        next(it)
+    p.close()
+
+    produced = []
+
+    def endless():
+        k = 0
+        while True:
+            produced.append(k)
+            yield k
+            k += 1
+
+    p = _Prefetch(endless(), depth=2)
+    it = iter(p)
+    assert [next(it), next(it)] == [0, 1]
+    p.close()  # the producer stops within the queue depth, the thread ends
+    assert not p._thread.is_alive() and len(produced) <= 2 + 2 + 1
