@@ -131,3 +131,11 @@ def test_unknown_renderer_is_a_config_error():
     with pytest.raises(ConfigError, match="raster, raycast"):
         resolve_renderer("opengl")
     assert resolve_renderer("auto") == "raster"  # numba is installed
+
+
+def test_a_vertex_far_outside_the_image_still_draws_the_visible_part():
+    # one vertex projects to u ~ 1e20 px (beyond int64): the triangle still covers the right half
+    P = np.array([[0.0, -1.0, 1.0], [1e18, 0.0, 1.0], [0.0, 1.0, 1.0]])
+    zbuf, _ = _draw(P, np.array([[0, 1, 2]], np.int32))
+    assert np.isfinite(zbuf[50, 50:]).all() and np.isinf(zbuf[50, :49]).all()
+    np.testing.assert_allclose(zbuf[np.isfinite(zbuf)], 1.0)

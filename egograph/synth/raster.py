@@ -35,10 +35,11 @@ def _fill(x0, y0, z0, x1, y1, z1, x2, y2, z2, tid, fx, fy, cx, cy, zbuf, ids):  
     area = (u1 - u0) * (v2 - v0) - (v1 - v0) * (u2 - u0)
     if area == 0.0 or not np.isfinite(area):  # edge-on: no pixel centre is strictly inside
         return
-    xa = max(int(np.ceil(min(u0, u1, u2))), 0)
-    xb = min(int(np.floor(max(u0, u1, u2))), W - 1)
-    ya = max(int(np.ceil(min(v0, v1, v2))), 0)
-    yb = min(int(np.floor(max(v0, v1, v2))), H - 1)
+    # clamp as floats first: a far-off vertex must not overflow the int conversion
+    xa = int(max(np.ceil(min(u0, u1, u2)), 0.0))
+    xb = int(min(np.floor(max(u0, u1, u2)), W - 1.0))
+    ya = int(max(np.ceil(min(v0, v1, v2)), 0.0))
+    yb = int(min(np.floor(max(v0, v1, v2)), H - 1.0))
     if xa > xb or ya > yb:
         return
     inv = 1.0 / area
