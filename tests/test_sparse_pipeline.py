@@ -19,16 +19,16 @@ from egograph.synth import generate
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("sparse") / "tiny"
-    generate("tiny", 0, out, frames=12, size=(96, 72), progress=False, points_per_frame=600)
+    generate("tiny", 0, out, frames=20, size=(160, 120), progress=False, points_per_frame=600)
     return out
 
 
 def test_sparse_run_on_tiny(tiny, tmp_path):
     cfg = load_config("configs/sparse.toml", {"appearance.embedder": "histhog"})
     s = run_sequence(tiny, cfg, tmp_path / "run", progress=False)
-    assert s.num_frames == 12 and s.num_objects >= 3
+    assert s.num_frames == 20 and s.num_objects >= 3
     lines = (tmp_path / "run" / "tracks.jsonl").read_text().splitlines()
-    assert len(lines) == 12 and len(json.loads(lines[-1])["objects"]) == s.num_objects
+    assert len(lines) == 20 and len(json.loads(lines[-1])["objects"]) == s.num_objects
 
 
 def test_missing_points_is_an_input_error(tiny):
