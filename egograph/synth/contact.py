@@ -41,3 +41,30 @@ def contact_sheet(seq: str | Path, out: str | Path, frames: list[int] | None = N
     out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(out), cv2.cvtColor(sheet, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9])
     return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m egograph.synth.contact OUT_DIR``: one contact sheet per preset
+    (``synth_<preset>.png``), each from a freshly generated sequence."""
+    import argparse
+    import tempfile
+
+    from egograph.synth import generate
+    from egograph.synth.presets import PRESETS
+
+    p = argparse.ArgumentParser(prog="python -m egograph.synth.contact", description=main.__doc__)
+    p.add_argument("out", type=Path)
+    p.add_argument("--frames", type=int, default=240, help="frames generated per preset (the sheet samples 4)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--presets", nargs="*", default=sorted(PRESETS))
+    args = p.parse_args(argv)
+    for name in args.presets:
+        with tempfile.TemporaryDirectory() as tmp:
+            frames = min(args.frames, PRESETS[name].frames)
+            generate(name, args.seed, Path(tmp) / name, frames=frames, progress=False)
+            print(contact_sheet(Path(tmp) / name, args.out / f"synth_{name}.png"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
