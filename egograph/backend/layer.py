@@ -26,6 +26,21 @@ information: with trusted cameras they are summarised (``static_obs_every``,
 :func:`~egograph.backend.summary.summarise_poses`: one prior with the
 summed information, emitted after 1, 1, 2, 4, ... then every k observations);
 with camera variables every ``slam_obs_every``-th observation gets a factor.
+
+Shapes. A single frame's detection box is BOX_PCA of a partial view: its
+centre lies towards the seen surfaces and its extent is a fraction of the
+object's, so a pose averaged from detections, with averaged extents, is a
+poor box (median 3D IoU 0.17 against GT on synthetic ``apartment`` where the
+tracker's BOX_PCA of the accumulated points P_i gets 0.29). The layer
+therefore keeps, per graph key, the *shape* of the tracker's box o_i: its
+pose relative to the key and its extent, taken from the ``TrackState`` of a
+track observed in the frame (lifted with the input camera X̂_t, moved into
+the graph's world with the camera's estimate X(t)). The box an estimator
+reports is ``T_key ∘ offset`` (:meth:`ObjectLayer.shaped`): with trusted
+cameras that is o_i exactly when it is taken; afterwards it moves rigidly
+with the graph's estimate of the key (drift correction, smoothing, fusion).
+A key with no shape (no ``tracks`` in the results) reports the key's pose
+with the weighted mean of the observed extents.
 """
 
 from __future__ import annotations
@@ -38,7 +53,7 @@ import gtsam
 import numpy as np
 
 from egograph.config import BackendConfig
-from egograph.geometry import is_valid_pose
+from egograph.geometry import invert_pose, is_valid_pose
 from egograph.observations import FrameResult, Observation
 from egograph.backend.summary import closest_axis_permutation, summarise_poses
 from factors.keys import MAX_TRACK_ID, KeyScheme
@@ -66,6 +81,7 @@ class _Track:
     history: list = field(default_factory=list)  # (frame, key, moving) in time order
     first_frame: int = 0
     merged_into: int | None = None
+    pending_shape: tuple | None = None  # (frame, T_camera_box, extent): the tracker's box of this frame
 
     @property
     def extent(self) -> np.ndarray:
@@ -82,6 +98,16 @@ class LayerUpdate:
     observed_tracks: set[int] = field(default_factory=set)
     merged: list[tuple[int, int]] = field(default_factory=list)  # (kept, removed)
     dropped: list[tuple[int, int, str]] = field(default_factory=list)  # (frame, track, reason)
+
+
+@dataclass
+class Shape:
+    """The tracker's box of one graph key (:meth:`ObjectLayer.resolve_shapes`)."""
+
+    frame: int  # the frame it was taken at
+    T_camera_box: np.ndarray  # X̂_t^-1 o: the box in the input camera's frame, axes labelled like the key
+    extent: np.ndarray  # full side lengths, in those labels
+    offset: np.ndarray  # T_key^-1 X(t) X̂_t^-1 o at the time it was taken
 
 
 @dataclass
@@ -132,6 +158,7 @@ class ObjectLayer:
         self.merges: list[MergeRecord] = []
         self.dropped: list[tuple[int, int, str]] = []
         self.n_observations = 0
+        self.shapes: dict[int, Shape] = {}  # graph key -> the tracker's box (resolve_shapes)
 
     # ------------------------------------------------------------------ API
     def add_frame(
@@ -162,6 +189,7 @@ class ObjectLayer:
             self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
+        self._take_shapes(result, t, up.observed_tracks | {k for k, _ in up.merged})
         self._emit(up, graph, values)
         return up
 
@@ -205,6 +233,66 @@ class ObjectLayer:
         if kind == "landmark":
             tr.segment = sub
 
+    def resolve_shapes(self, camera_pose: Callable[[int], np.ndarray]) -> list[int]:
+        """Attach the shapes taken this frame to their keys, once the solver's
+        estimates are in :attr:`poses` (call after :meth:`set_poses`).
+        ``camera_pose(frame)``: the camera's estimate X(t) (the input pose
+        where cameras are trusted). The tracker's box ``o`` is relabelled to
+        the axis permutation closest to the key's rotation (so the estimate
+        the tracker adopts keeps the key's axis labels and its next
+        observations are canonicalised consistently) and stored in the input
+        camera's frame, ``X̂_t^-1 o``, with its offset from the key,
+        ``T_key^-1 X(t) X̂_t^-1 o``. Returns the tracks whose shape changed."""
+        from egograph.frontend.boxes import canonicalize_box
+        from egograph.types import OrientedBox
+
+        done = []
+        for j, tr in self.tracks.items():
+            if tr.pending_shape is None:
+                continue
+            f, T_cb, ext = tr.pending_shape
+            tr.pending_shape = None
+            T_key = self.poses.get(tr.key)
+            if tr.merged_into is not None or T_key is None:
+                continue
+            B = np.asarray(camera_pose(f), dtype=np.float64) @ T_cb
+            box = canonicalize_box(OrientedBox(B[:3, 3], B[:3, :3], ext), T_key[:3, :3])
+            Q = B[:3, :3].T @ box.rotation  # the relabelling, applied in the camera frame too
+            T_cb = T_cb.copy()
+            T_cb[:3, :3] = T_cb[:3, :3] @ Q
+            self.shapes[tr.key] = Shape(f, T_cb, np.asarray(box.extent, dtype=np.float64), invert_pose(T_key) @ box.pose)
+            done.append(j)
+        return done
+
+    def shaped(self, key: int, T_key: np.ndarray, extent: np.ndarray, covariance: np.ndarray | None = None,
+               camera_pose: Callable[[int], np.ndarray] | None = None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(T_world_box, extent, covariance)`` of graph key ``key`` at the
+        estimate ``T_key``.
+
+        * static landmark with a shape, given ``camera_pose``: the tracker's
+          box re-lifted with the camera's estimate at the frame it was taken,
+          ``X(t) X̂_t^-1 o`` (trusted cameras: ``o`` itself);
+        * other keys with a shape (moving nodes, or no ``camera_pose``): the
+          box rigidly attached to the key, ``T_key ∘ offset``;
+        * no shape: ``(T_key, extent, covariance)`` unchanged.
+
+        The 6x6 covariance (rotation, translation) is carried into the box
+        frame with the adjoint, ``Ad(T_key_box^-1) Σ Ad(T_key_box^-1)^T``."""
+        sh = self.shapes.get(key)
+        if sh is None:
+            return T_key, extent, covariance
+        if camera_pose is not None and self.keys.decode(key)[0] == "landmark":
+            B = np.asarray(camera_pose(sh.frame), dtype=np.float64) @ sh.T_camera_box
+            off = invert_pose(np.asarray(T_key, dtype=np.float64)) @ B
+        else:
+            off = sh.offset
+            B = np.asarray(T_key, dtype=np.float64) @ off
+        if covariance is not None:
+            A = gtsam.Pose3(invert_pose(off)).AdjointMap()
+            covariance = A @ np.asarray(covariance) @ A.T
+        return B, sh.extent.copy(), covariance
+
     # ------------------------------------------------------------- queries
     def alive_tracks(self) -> list[int]:
         return [j for j, tr in self.tracks.items() if tr.merged_into is None]
@@ -230,6 +318,25 @@ class ObjectLayer:
         return set(self.poses)
 
     # ------------------------------------------------------------ internals
+    def _take_shapes(self, result: FrameResult, t: int, ids: set[int]) -> None:
+        """The tracker's box of every track observed in this frame (its
+        ``TrackState.box``, BOX_PCA of the accumulated points: a tracker
+        adopts the back end's estimate only until the track's points next
+        change), in the frame of the input camera ``X̂_t``. ``ids``: the
+        tracks observed or fused this frame."""
+        states = [s for s in (result.tracks or ()) if s.visible and s.track_id in ids and s.track_id in self.tracks
+                  and self.tracks[s.track_id].merged_into is None]
+        if not states:
+            return
+        T_cw = invert_pose(np.asarray(result.T_world_camera, dtype=np.float64))
+        poses = np.stack([s.box.pose for s in states])
+        ext = np.stack([np.asarray(s.box.extent, dtype=np.float64) for s in states])
+        ok = np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(ext).all(axis=1) & (ext > 0).all(axis=1)
+        T_cb = np.einsum("ij,njk->nik", T_cw, poses)
+        for s, T, e, good in zip(states, T_cb, ext, ok):
+            if good:
+                self.tracks[s.track_id].pending_shape = (t, T, e)
+
     def _merged_away(self, obs: Observation) -> str | None:
         tr = self.tracks.get(int(obs.track_id))
         if tr is not None and tr.merged_into is not None:
@@ -473,4 +580,4 @@ def raw_records(layer: ObjectLayer, camera_key: Callable[[int], int] | None, cam
             for i, r in enumerate(layer.raw)]
 
 
-__all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "raw_records"]
+__all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "Shape", "raw_records"]

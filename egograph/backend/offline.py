@@ -198,7 +198,8 @@ class OfflineEstimator:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else "RuntimeError"
             log.error("offline batch: GTSAM fault, keeping the online estimates: %s", msg)
             self.live.faults.solver.append((-1, msg))
-            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None)
+            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None,
+                                                    camera_pose=live_final.cameras.__getitem__)
             return live_final
         alias = merge_aliases(layer)
         marg = None
@@ -235,11 +236,12 @@ class OfflineEstimator:
                 except RuntimeError:
                     cov = None
             covs[k] = cov
-            objects[j] = ObjectEstimate(j, poses[tr.key], tr.extent, cov, tr.moving)
-        return FinalEstimate(objects=objects, cameras=cameras, per_frame=self._per_frame(poses, covs, alias),
-                             stats=self.stats())
+            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras.__getitem__)
+            objects[j] = ObjectEstimate(j, T, ext, cov, tr.moving)
+        per_frame = self._per_frame(poses, covs, alias, cameras.__getitem__)
+        return FinalEstimate(objects=objects, cameras=cameras, per_frame=per_frame, stats=self.stats())
 
-    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None) -> PerFrameEstimates:
+    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, camera_pose=None) -> PerFrameEstimates:
         layer = self.live.layer
         alias = alias or {}
         covs = covs or {}
@@ -255,7 +257,8 @@ class OfflineEstimator:
                     continue
                 frames.append(f)
                 kk = alias.get(k, (k, None))[0]
-                ests.append(ObjectEstimate(j, poses[k], ext, covs.get(kk) if not mv else None, mv))
+                T, e, c = layer.shaped(k, poses[k], ext, covs.get(kk) if not mv else None, camera_pose)
+                ests.append(ObjectEstimate(j, T, e, c, mv))
             if not frames:
                 continue
             last = tr.last_frame if tr.merged_into is not None else -1

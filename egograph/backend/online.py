@@ -68,7 +68,8 @@ class OnlineEstimator:
     its object key, so only the keys that get new factors are re-eliminated.
 
     :meth:`update` returns the estimates of the objects observed this frame
-    and of every object whose key got a factor (summaries, merges);
+    and of every object whose key got a factor (summaries, merges), each
+    reported as its key's shape (:meth:`ObjectLayer.shaped`);
     :attr:`estimates` always holds the whole map. Covariances are iSAM2
     marginals of the keys with new factors (cached otherwise).
     """
@@ -140,6 +141,7 @@ class OnlineEstimator:
             self.estimates.pop(removed, None)
         out: dict[int, ObjectEstimate] = {}
         poses: dict[int, np.ndarray] = {}
+        covs: dict[int, np.ndarray | None] = {}
         want_cov = self.cfg.backend.covariances
         for j in tracks:
             if j is None or j not in self.layer.tracks:
@@ -148,15 +150,19 @@ class OnlineEstimator:
             tr = self.layer.tracks[j]
             if not self._exists(tr.key):
                 continue
-            T = self.isam.calculateEstimatePose3(tr.key).matrix()
-            poses[tr.key] = T
+            poses[tr.key] = self.isam.calculateEstimatePose3(tr.key).matrix()
             cov = self._cov.get(tr.key)
             if want_cov and (cov is None or tr.key in up.touched_keys):
                 cov = self._marginal(tr.key)
-            est = ObjectEstimate(j, T, tr.extent, cov, tr.moving)
+            covs[j] = cov
+        self.layer.set_poses(poses)
+        self.layer.resolve_shapes(self.camera_pose)
+        for j, cov in covs.items():
+            tr = self.layer.tracks[j]
+            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self.camera_pose)
+            est = ObjectEstimate(j, T, ext, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
-        self.layer.set_poses(poses)
         return out
 
     def _marginal(self, key: int) -> np.ndarray | None:
@@ -188,7 +194,7 @@ class OnlineEstimator:
             T = values.atPose3(tr.key).matrix()
             poses[tr.key] = T
             cov = self._marginal(tr.key) if self.cfg.backend.covariances else None
-            objects[j] = ObjectEstimate(j, T, tr.extent, cov, tr.moving)
+            objects[j] = ObjectEstimate(j, *self.layer.shaped(tr.key, T, tr.extent, cov, self.camera_pose), tr.moving)
         self.layer.set_poses(poses)
         self.estimates = dict(objects)
         return FinalEstimate(objects=objects, cameras=self.cams.array(), per_frame=None, stats=self.stats())

@@ -216,19 +216,24 @@ class OnlineSlamEstimator:
                     self._cov_frame[k] = self.last_frame if self.last_frame is not None else 0
                 except RuntimeError:
                     pass
+        covs = {}
         for j in self.layer.alive_tracks():
             tr = self.layer.tracks[j]
             if tr.key not in self.ts:
                 continue
-            T = self.smoother.calculateEstimatePose3(tr.key).matrix()
-            poses[tr.key] = T
+            poses[tr.key] = self.smoother.calculateEstimatePose3(tr.key).matrix()
             cov = self._cov.get(tr.key) if tr.key in self._cov_frame else None
             if cov is None and self.cfg.backend.covariances:
                 cov = self._approx_cov(tr.key)
-            est = ObjectEstimate(j, T, tr.extent, cov, tr.moving)
+            covs[j] = cov
+        self.layer.set_poses(poses)
+        self.layer.resolve_shapes(self.camera_pose)
+        for j, cov in covs.items():
+            tr = self.layer.tracks[j]
+            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self.camera_pose)
+            est = ObjectEstimate(j, T, ext, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
-        self.layer.set_poses(poses)
         return out
 
     def _accumulate_information(self, records: list[FactorRecord]) -> None:
@@ -284,7 +289,7 @@ class OnlineSlamEstimator:
                 T, cov = self.frozen[tr.key]
             else:
                 T, cov = self.layer.poses[tr.key], self._cov.get(tr.key)
-            objects[j] = ObjectEstimate(j, T, tr.extent, cov, tr.moving)
+            objects[j] = ObjectEstimate(j, *self.layer.shaped(tr.key, T, tr.extent, cov, self.camera_pose), tr.moving)
             self.layer.poses[tr.key] = T
         self.estimates = dict(objects)
         return FinalEstimate(objects=objects, cameras=self.cams.array(), per_frame=None, stats=self.stats())
