@@ -41,8 +41,6 @@ from egograph.reliability.fuzz import (
     HAND_KINDS,
     MASK_KINDS,
     MUTATIONS,
-    POSE_KINDS,
-    SIZE_KINDS,
     frame_is_bad,
     make_frame,
 )

@@ -231,3 +231,41 @@ def test_truncated_journal_is_a_clear_error(seq, tmp_path, monkeypatch):
     os.truncate(journal, journal.stat().st_size // 3)
     with pytest.raises(InputError, match="backend journal has"):
         run_sequence(seq, _cfg("online"), out, progress=False, resume=True)
+
+
+@pytest.mark.parametrize("mode", ["online", "online-slam", "offline"])
+def test_journal_replay_reproduces_the_estimator_bit_for_bit(seq, mode, monkeypatch):
+    """The contract resume rests on: a fresh estimator fed the journal entries
+    returns exactly the estimates the live one returned (if an estimator starts
+    reading a FrameResult field the journal drops, this fails first)."""
+    import numpy as np
+
+    from egograph.backend import make_estimator
+    from egograph.reliability.checkpoint import journal_entry
+
+    cfg = _cfg(mode)
+    live = make_estimator(mode, cfg)
+    cls = type(live)
+    orig = cls.update
+    log = []
+
+    def update(self, result):
+        entry = journal_entry(result)
+        out = orig(self, result)
+        log.append((entry, {j: (e.T_world_object.copy(), None if e.covariance is None else e.covariance.copy())
+                            for j, e in out.items()}))
+        return out
+
+    monkeypatch.setattr(cls, "update", update)
+    run_sequence(seq, cfg, Path(seq).parent / f"journal_{mode}", max_frames=14, progress=False)
+    monkeypatch.setattr(cls, "update", orig)
+    replay = make_estimator(mode, cfg)
+    assert len(log) == 14
+    for entry, ref in log:
+        out = replay.update(entry)
+        assert out.keys() == ref.keys()
+        for j, (T, C) in ref.items():
+            assert np.array_equal(out[j].T_world_object, T), f"frame {entry.frame_index}, track {j}"
+            assert (C is None) == (out[j].covariance is None)
+            if C is not None:
+                assert np.array_equal(out[j].covariance, C)

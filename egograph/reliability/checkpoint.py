@@ -11,9 +11,9 @@ A checkpoint is the folder ``RUN/checkpoint/`` with two files:
 - ``backend.journal``: the GTSAM back end is *not* pickled (gtsam 4.3 pickles
   ``Values`` and ``NonlinearFactorGraph`` but not ``ISAM2`` nor
   ``IncrementalFixedLagSmoother``). Instead every :class:`FrameResult` the
-  estimator was given is appended to this journal (stream of pickles, track
-  lists stripped: estimators only read observations, merges and the camera
-  pose). On resume a fresh estimator replays the journal up to the
+  estimator was given is appended to this journal (a stream of pickles; of
+  the track states only the visible ones, which is all an estimator reads;
+  see :func:`journal_entry`). On resume a fresh estimator replays the journal up to the
   checkpoint's offset. Estimators are deterministic functions of the
   sequence of ``update`` calls, so the replayed solver (iSAM2's Bayes tree,
   the fixed-lag window, the fault bookkeeping) is the one the killed run had,
@@ -26,6 +26,7 @@ freshly built ones on load.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import io
@@ -164,18 +165,14 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def journal_entry(result: FrameResult) -> FrameResult:
-    """What the journal keeps of a result: everything an estimator reads
-    (frame, timestamp, camera pose, observations, merges), a deep copy taken
-    before the caller mutates the result."""
-    return dataclasses.replace(
-        result,
-        T_world_camera=np.array(result.T_world_camera, dtype=np.float64, copy=True),
-        tracks=[],
-        observations=[dataclasses.replace(o, T_camera_object=np.array(o.T_camera_object, copy=True),
-                                          extent=np.array(o.extent, copy=True)) for o in result.observations],
-        merges=[dataclasses.replace(m) for m in result.merges],
-        timings_ms={},
-    )
+    """What the journal keeps of a result: everything an estimator reads --
+    frame, timestamp, camera pose, observations, merges and the states of the
+    tracks visible in the frame (the layer takes their boxes as shapes) -- as
+    a deep copy taken before the caller mutates the result. Invisible tracks
+    (the rest of the map) and timings are left out."""
+    return copy.deepcopy(dataclasses.replace(
+        result, tracks=[s for s in result.tracks if s.visible], timings_ms={}
+    ))
 
 
 class EstimatorJournal:
