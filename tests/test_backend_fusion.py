@@ -104,3 +104,22 @@ def test_merge_aliases_transitive():
     L = est.keys.landmark
     assert al[L(2, 0)][0] == L(1, 0) and al[L(5, 0)][0] == L(1, 0)
     assert set(fin.objects) == {1}
+
+
+def test_merge_of_a_track_born_and_fused_in_one_frame_is_a_no_op():
+    """The tracker hands the observation of a track created and fused in the
+    same frame to the kept track: the layer never saw the removed id, so the
+    merge changes nothing and is not counted as a dropped measurement."""
+    T_wc = np.eye(4)
+    Z = make_pose(np.eye(3), np.array([0.0, 0.0, 2.0]))
+    obs = [Observation(1, 0, 0, Z, np.array([0.2, 0.2, 0.2]), SIG, SIG, False, 100)]
+    est = make_estimator("online", Config())
+    est.update(FrameResult(0, 0, T_wc, [], obs, []))
+    obs2 = [Observation(1, 1, 33_000_000, Z, np.array([0.2, 0.2, 0.2]), SIG, SIG, False, 100)]
+    out = est.update(FrameResult(1, 33_000_000, T_wc, [], obs2, [Merge(1, 5, 1)]))
+    assert est.stats()["dropped_observations"] == 0
+    assert est.layer.merges == []
+    np.testing.assert_allclose(out[1].T_world_object[:3, 3], [0.0, 0.0, 2.0], atol=1e-9)
+    # a merge INTO a track the graph never saw is still reported
+    est.update(FrameResult(2, 66_000_000, T_wc, [], [], [Merge(9, 1, 2)]))
+    assert est.stats()["dropped_observations"] == 1

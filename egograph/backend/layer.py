@@ -449,10 +449,14 @@ class ObjectLayer:
         kept, removed = self.resolve(kept), self.resolve(removed)
         if kept == removed:
             return
-        if kept not in self.tracks or removed not in self.tracks:
-            missing = kept if kept not in self.tracks else removed
-            log.warning("frame %d: merge %d <- %d ignored: track %d has no observation", t, kept, removed, missing)
-            self.dropped.append((t, missing, "merge of an unknown track"))
+        if kept in self.tracks and removed not in self.tracks:
+            # a track born and fused in the same frame: the tracker handed its
+            # observation to the kept track, so there is nothing to fuse
+            log.debug("frame %d: merge %d <- %d: track %d never reached the graph", t, kept, removed, removed)
+            return
+        if kept not in self.tracks:
+            log.warning("frame %d: merge %d <- %d ignored: track %d has no observation", t, kept, removed, kept)
+            self.dropped.append((t, kept, "merge of an unknown track"))
             return
         tk, tr = self.tracks[kept], self.tracks[removed]
         for x in (tk, tr):
