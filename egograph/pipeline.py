@@ -129,23 +129,13 @@ def run_sequence(
     preflight(seq, n, dense=cfg.pipeline.variant == "dense")
 
     from egograph.config import dump_config
-    from egograph.frontend.frontend import FrontEnd
     from egograph.output.writer import RunWriter
 
-    if cfg.pipeline.variant == "sparse":  # EgoTrack3D-Sparse (egograph/sparse, docs/sparse.md)
-        from egograph.sparse.frontend import SparseFrontEnd
-        from egograph.sparse.tracker import SparseTracker
+    from egograph.mapper import ObjectMapper
 
-        frontend = SparseFrontEnd(cfg, seq.intrinsics, source=seq.root, meta=seq.meta)
-        tracker = SparseTracker(cfg, meta=seq.meta)
-    else:
-        frontend = FrontEnd(cfg, seq.intrinsics, source=seq.root)
-        tracker = make_tracker(cfg)
-    estimator = None
-    if mode != "heuristic":
-        from egograph.backend import make_estimator
-
-        estimator = make_estimator(mode, cfg)
+    # front end + tracker + estimator (the sparse variant, egograph/sparse, when configured)
+    mapper = ObjectMapper(seq.intrinsics, cfg, source=seq.root, meta=seq.meta)
+    frontend, estimator = mapper.frontend, mapper.estimator
 
     fingerprint = ckpt.run_fingerprint(seq.root, n, dump_config(cfg), mode)
     state = ckpt.RunProgress()
@@ -159,7 +149,8 @@ def run_sequence(
     journal = None
     if loaded is not None:
         ckpt.restore_tracks_file(out / "tracks.jsonl", loaded.tracks_bytes, loaded.tracks_lines)
-        frontend, tracker, state = loaded.frontend, loaded.tracker, loaded.progress
+        mapper.frontend, mapper.tracker, state = loaded.frontend, loaded.tracker, loaded.progress
+        frontend = mapper.frontend
     writer = RunWriter(out, cfg, seq.name, mode, cfg.pipeline.tracker, resume=loaded is not None)
     if loaded is not None:
         writer.frames_written = loaded.tracks_lines
@@ -181,28 +172,22 @@ def run_sequence(
                 log.info("resume: back end rebuilt from %d journaled frames", replayed)
             log.info("resume: continuing at input frame %d of %d", state.next_input, n)
 
+        def backend_update(result):
+            if journal is not None:
+                journal.record(result)
+            return _backend_update(estimator, result, state)
+
         def handle(frame, detections, timings) -> None:
             try:
-                result = tracker.step(frame, detections)
+                result = mapper.step(frame, detections, timings, backend_update=backend_update)
             except InputError as e:  # frame-local: the tracker rejected this frame's detections
                 log.warning("%s: frame skipped", _named(e, seq.root, frame.index))
                 state.skipped.append((int(frame.index), str(e)))
                 return
-            timings.update(result.timings_ms)
-            if estimator is not None:
-                t0 = time.perf_counter()
-                if journal is not None:
-                    journal.record(result)
-                estimates = _backend_update(estimator, result, state)
-                tracker.apply_estimates(estimates)
-                result.T_world_camera = estimator.camera_pose(frame.index)
-                result.tracks = tracker.states(frame.index)
-                timings["backend"] = (time.perf_counter() - t0) * 1e3
-            result.timings_ms = timings
             state.cameras.append(np.asarray(result.T_world_camera))
             state.frames.append(int(frame.index))
             writer.write_frame(result)
-            for k, v in timings.items():
+            for k, v in result.timings_ms.items():
                 state.sums[k] = state.sums.get(k, 0.0) + v
 
         for i in _progress(range(state.next_input, n), n - state.next_input, progress, seq.name):
@@ -221,7 +206,7 @@ def run_sequence(
             if every and state.next_input % every == 0 and state.next_input < n:
                 ckpt.save_checkpoint(
                     out, fingerprint=fingerprint, checkpoint_every=every, progress=state, frontend=frontend,
-                    tracker=tracker, tracks_path=writer.tracks_path, tracks_lines=writer.frames_written,
+                    tracker=mapper.tracker, tracks_path=writer.tracks_path, tracks_lines=writer.frames_written,
                     journal=journal,
                 )
         for f, d in frontend.finish():
@@ -242,7 +227,7 @@ def run_sequence(
                 state.backend_faults.append((-1, msg))
                 final = None
             if final is not None:
-                tracker.apply_estimates(final.objects)
+                mapper.tracker.apply_estimates(final.objects)
                 if final.cameras is not None and all(i < len(final.cameras) for i in state.frames):
                     cameras = [np.asarray(final.cameras[i]) for i in state.frames]
                 if getattr(final, "per_frame", None):
@@ -251,7 +236,7 @@ def run_sequence(
             backend_stats["finalize_ms"] = round((time.perf_counter() - t0) * 1e3, 3)
         if state.backend_faults:
             backend_stats["pipeline_backend_faults"] = len(state.backend_faults)
-        summaries = tracker.summaries()
+        summaries = mapper.summaries()
         camera_path = np.array([T[:3, 3] for T in cameras]) if cameras else np.zeros((0, 3))
         gt_map = read_mask_id_map(seq.root)
         writer.write_scene(summaries, num_frames=len(cameras), camera_path=camera_path, gt_map=gt_map)
