@@ -129,9 +129,8 @@ def run_sequence(
     preflight(seq, n, dense=cfg.pipeline.variant == "dense")
 
     from egograph.config import dump_config
-    from egograph.output.writer import RunWriter
-
     from egograph.mapper import ObjectMapper
+    from egograph.output.writer import RunWriter
 
     # front end + tracker + estimator (the sparse variant, egograph/sparse, when configured)
     mapper = ObjectMapper(seq.intrinsics, cfg, source=seq.root, meta=seq.meta)
