@@ -84,12 +84,15 @@ def _cache_key(seq: Path, cfg: Config) -> str:
     return f"{seq.name}-{hashlib.sha1((str(seq.resolve()) + text).encode()).hexdigest()[:10]}"
 
 
-def build_cache(seq_path: Path, cfg: Config, cache_dir: Path) -> FrontEndCache:
+def build_cache(seq_path: Path, cfg: Config, cache_dir: Path, pin: str = "") -> FrontEndCache:
+    """The sequence's cached front-end output (built when missing). ``pin``: use
+    ``cache_dir/<sequence>-<pin>.pkl`` whatever the front-end config, so that
+    tracker comparisons run on one front-end output while its code changes."""
     from egograph.frontend.frontend import FrontEnd
     from egograph.frontend.masks import filter_masks
     from egograph.io.sequence import open_sequence
 
-    path = cache_dir / f"{_cache_key(seq_path, cfg)}.pkl"
+    path = cache_dir / (f"{seq_path.name}-{pin}.pkl" if pin else f"{_cache_key(seq_path, cfg)}.pkl")
     if path.is_file():
         with path.open("rb") as f:
             return pickle.load(f)
@@ -328,6 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path("/tmp/egograph_probe/cache"))
     ap.add_argument("--out", type=Path, default=Path("/tmp/egograph_probe/runs"))
     ap.add_argument("--config", type=Path, default=None)
+    ap.add_argument("--pin", default="", help="front-end cache tag to reuse (cache/<sequence>-<pin>.pkl)")
     ap.add_argument("--set", action="append", default=[], help="section.key=value (TOML value), all methods")
     ap.add_argument("--breakdown", default="", help="method whose failures to explain ('' = the first)")
     ap.add_argument("--json", type=Path, default=None, help="write the table and breakdowns here")
@@ -339,7 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     print(HEADER)
     report = {}
     for seq in a.seqs:
-        cache = build_cache(seq, load_config(a.config, base), a.cache)
+        cache = build_cache(seq, load_config(a.config, base), a.cache, a.pin)
         for method in methods:
             cfg = load_config(a.config, base | METHODS[method])
             m, tracker, wall = run_method(seq, cache, cfg, a.out / seq.name / method)

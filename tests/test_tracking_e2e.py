@@ -62,7 +62,7 @@ def _run(cls, cfg, frames):
 
 def test_merging_lowers_duplicates_on_tiny(tiny_all):
     """Eq. 6 removes duplicates: on every seed merging never adds one, over all seeds it
-    removes most of them (no-merge: 2 + 3 + 3 duplicates when the test was written)."""
+    removes most of them (no merge 2 + 2 + 3, merge 0 + 1 + 1 duplicates when written)."""
     plain_total = merged_total = 0
     for seed, (cfg, frames, id_map) in tiny_all.items():
         cfg.tracker.merge = False

@@ -129,3 +129,28 @@ def test_corner_of_a_big_track_stays_a_duplicate_at_tau_0_3():
     tr, r = _slab_then_corner(0.3)
     assert not r.merges and sorted(tr.tracks) == [1, 2]
     assert duplicate_count({t.track_id: t.mask_id_counts for t in tr.tracks.values()}) == 1
+
+
+def test_moving_flags_of_furniture_sized_objects_are_ignored():
+    """A 70 cm slab flagged moving (point tracking near the camera) stays static: Eq. 5
+    keeps the union of its views, its state and observations say static; a 9 cm cube
+    with the same flags is moving (points replaced)."""
+    cfg = Config()
+    assert cfg.tracker.max_moving_extent_m == pytest.approx(0.6)
+    slab = shell((0, 0, 0), (69, 19, 9))
+    left, right = slab[slab[:, 0] < 65], slab[slab[:, 0] >= 5]  # two overlapping 65 cm partial views
+    tr = Tracker(cfg)
+    views = [left, right, left]
+    results = [tr.step(frame(i), [det(3, pts(v), moving=True)]) for i, v in enumerate(views)]
+    assert list(tr.tracks) == [1]
+    t = tr.tracks[1]
+    assert len(t.points) == len(slab)  # the union of both views, not the last one
+    assert t.moving_frames == [] and not results[-1].tracks[0].moving
+    assert not any(o.moving for r in results for o in r.observations)
+    assert tr.summaries()[0].moving_intervals == []
+
+    cube = shell((0, 0, 0), (8, 8, 8))
+    tr = Tracker(cfg)
+    results = [tr.step(frame(i), [det(3, pts(cube + [2 * i, 0, 0]), moving=True)]) for i in range(3)]
+    np.testing.assert_allclose(tr.tracks[1].points, pts(cube + [4, 0, 0]))
+    assert all(r.tracks[0].moving and r.observations[0].moving for r in results)

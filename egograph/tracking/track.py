@@ -52,8 +52,10 @@ class Track:
         max_points: int,
         outlier_quantile: float = 0.02,
         min_extent: float = 0.005,
+        max_moving_extent: float = float("inf"),
     ):
         self.track_id = int(track_id)
+        self.max_moving_extent = float(max_moving_extent)
         self.voxel_size = float(voxel_size)
         self.max_points = int(max_points)
         self.outlier_quantile = float(outlier_quantile)
@@ -72,9 +74,9 @@ class Track:
         self._estimate_stamp = -1
         self._pca_stamp = int(frame_index)
         self.R_ref: np.ndarray = gravity_aligned_canonical(detection.box).rotation
-        if detection.moving:
-            self.moving_frames.append(int(frame_index))
         self._set_points(np.asarray(detection.points, dtype=np.float64), frame_index)
+        if self.movable(detection):
+            self.moving_frames.append(int(frame_index))
 
     # ------------------------------------------------------------------ geometry
     def _set_points(self, points: np.ndarray, frame_index: int) -> None:
@@ -126,6 +128,17 @@ class Track:
     def _count_mask(self, det: Detection) -> None:
         self.mask_id_counts[int(det.mask_id)] = self.mask_id_counts.get(int(det.mask_id), 0) + int(det.pixel_count)
 
+    def movable(self, det: Detection) -> bool:
+        """Whether ``det``'s moving flag counts for this track: it is flagged
+        moving and neither the track's box nor the detection's is longer than
+        ``max_moving_extent`` (hand-held objects are hand-sized; point
+        tracking near the camera flags furniture too, and a furniture track in
+        moving mode would replace its accumulated cloud by one partial view)."""
+        if not det.moving:
+            return False
+        longest = max(float(np.max(self.pca_box.extent)), float(np.max(det.box.extent)))
+        return longest <= self.max_moving_extent
+
     def is_moving(self, frame_index: int, hold: int) -> bool:
         """Moving from a moving detection until ``hold`` frames after the last one."""
         return bool(self.moving_frames) and 0 <= frame_index - self.moving_frames[-1] <= hold
@@ -139,7 +152,7 @@ class Track:
         missed motion detection while an object is carried does not smear its
         old and new positions into one cloud.
         """
-        if det.moving:
+        if self.movable(det):
             self.moving_frames.append(int(frame_index))
         static = not self.is_moving(frame_index, hold)
         P = update_points(self.points, det.points, static)

@@ -147,6 +147,7 @@ class Tracker:
             max_points=self.cfg.tracker.max_points_per_track,
             outlier_quantile=self.cfg.lifting.outlier_quantile,
             min_extent=self.cfg.lifting.min_extent_m,
+            max_moving_extent=self.cfg.tracker.max_moving_extent_m,
         )
         self._next_id += 1
         return t
@@ -214,7 +215,7 @@ class Tracker:
             extent=np.asarray(box.extent, dtype=np.float64).copy(),
             sigma_t=float(st),
             sigma_r=float(sr),
-            moving=bool(det.moving),
+            moving=track.movable(det),
             num_points=int(len(det.points)),
             weight=float(det.confidence),
         )
