@@ -18,7 +18,7 @@ from egograph.errors import ConfigError
 
 @dataclass
 class MaskFilterConfig:
-    min_area_px: int = 100  # masks smaller than this are ignored
+    min_area_px: int = 40  # masks smaller than this are ignored (a grasped object can be ~50 px at 320 x 320)
     border_margin_px: int = 2  # a mask within this many px of the border "touches" it
     drop_border_masks: bool = False  # drop border-touching masks (else: keep, flagged)
     min_depth_m: float = 0.05
@@ -57,15 +57,26 @@ class MotionConfig:
     seed_depth_margin_m: float = 0.25  # track points up to max_point_depth_m + this (they may come closer)
     depth_edge_threshold_m: float = 0.05  # tracked points on depth discontinuities get no 3D position
     max_step_m: float = 0.3  # a per-frame 3D step longer than this is a tracking slip (invalid)
-    aggregate: str = "stepwise"  # Eq. 2 over points per step ("stepwise", robust to lost tracks) | "points" (per point first)
+    # Eq. 2 membership: "per_step" (each displacement averaged over the points on the mask at both of its ends;
+    # needs mask ids stable over the window) | "stepwise" (points on the mask at the scored frame, means swapped)
+    # | "points" (Eq. 1 per point, then Eq. 2)
+    aggregate: str = "per_step"
+    near_rule: str = "window"  # stepwise/points: the 1 m rule at the scored frame ("reference") or any frame ("window")
+    depth_sampling: str = "bilinear"  # depth at tracked points: "bilinear" (valid 2x2 neighbours) | "nearest"
+    lk_min_eig_threshold: float = 0.003  # LK drops points whose gradient matrix is weaker (OpenCV minEigThreshold)
+    lk_zero_motion: str = "failed"  # LK from zero motion too: "failed" (points lost from the static guess) | "compete" | "off"
+    seed_subgrid: int = 1  # a free grid cell is seeded at the first valid point of an s x s sub-grid (1 = centre only)
+    fill_missing: str = "interpolate"  # displacements without points: "interpolate" in time | "mean" of the others
+    require_same_mask: bool = False  # stepwise/points: a point counts only on its mask at the scored frame
 
 
 @dataclass
 class AppearanceConfig:
     embedder: str = "mobilenetv2"  # "mobilenetv2" (learned, onnxruntime) or "histhog" (light fallback)
     onnx_cache: str = "~/.cache/egograph/mobilenetv2.onnx"
-    crop_size: int = 112
+    crop_size: int = 64  # square crop side (px); 64 costs a quarter of 112 (benchmarks/bench_frontend.py --embed-quality)
     alpha: float = 0.9  # q = alpha q_old + (1 - alpha) q_new
+    threads: int = 1  # onnxruntime intra-op threads (0 = one per core; 1 is fastest on a shared 2-core machine)
 
 
 @dataclass

@@ -82,6 +82,16 @@ def test_mobilenetv2_embedder_exports_once_and_embeds(tmp_path):
     assert cache.stat().st_mtime_ns == mtime  # the cache is reused, not re-exported
     rgb = _scene_rgb()
     np.testing.assert_allclose(emb2.embed(rgb, np.array([[0, 0, 50, 50]])), emb.embed(rgb, np.array([[0, 0, 50, 50]])))
+    # one intra-op thread by default, idle threads sleep, single inter-op thread
+    so = emb.session.get_session_options()
+    assert so.intra_op_num_threads == 1 and so.inter_op_num_threads == 1
+    assert so.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    # the in-place normalisation is ImageNet's (x / 255 - mean) / std, channel by channel
+    box = np.array([[4, 4, 60, 60]])
+    crop = crop_boxes(rgb, box, 64).astype(np.float32)
+    x = ((crop / 255.0 - [0.485, 0.456, 0.406]) / [0.229, 0.224, 0.225]).transpose(0, 3, 1, 2).astype(np.float32)
+    ref = emb.session.run(None, {emb.input_name: x})[0].reshape(1, -1)
+    np.testing.assert_allclose(emb.embed(rgb, box), ref / np.linalg.norm(ref), atol=1e-5)
 
 
 def test_mobilenetv2_without_cache_or_weights_is_a_config_error(tmp_path):

@@ -52,6 +52,9 @@ def test_frontend_yields_every_frame_in_order_with_timings(mode):
         seen.append(frame.index)
         assert set(fe.last_timings_ms) == set(STAGES) | {"total"}
         assert all(v >= 0 for v in fe.last_timings_ms.values())
+        assert set(fe.last_cpu_ms) == set(STAGES) | {"total"}  # the same stages in CPU time
+        assert all(v >= 0 for v in fe.last_cpu_ms.values())
+        assert np.isclose(fe.last_cpu_ms["total"], sum(fe.last_cpu_ms[s] for s in STAGES))
         by_id = {d.mask_id: d for d in dets}
         assert set(by_id) == {1, 2, 3}
         wall, card = by_id[1], by_id[2]

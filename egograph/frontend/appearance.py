@@ -145,7 +145,7 @@ class MobileNetV2Embedder:
     dim = 1280
 
     def __init__(self, onnx_cache: str | Path, crop_size: int = 112, weights: str | Path | None = None,
-                 threads: int = 0):
+                 threads: int = 1):
         import onnxruntime as ort
 
         if crop_size < 32:
@@ -164,20 +164,28 @@ class MobileNetV2Embedder:
                 raise ConfigError("appearance.onnx_cache is empty: set a path for the exported ONNX model")
             export_mobilenetv2_onnx(w, cache)
         so = ort.SessionOptions()
-        if threads:
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        so.inter_op_num_threads = 1
+        if threads:  # 0 = onnxruntime's default (one thread per core)
             so.intra_op_num_threads = int(threads)
+        # idle pool threads sleep instead of spinning: on a shared machine spinning burns a core per thread
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         try:
             self.session = ort.InferenceSession(str(cache), so, providers=["CPUExecutionProvider"])
         except Exception as e:
             raise ConfigError(f"appearance.onnx_cache: {cache} is not a valid ONNX model ({e}); delete it to re-export") from None
         self.input_name = self.session.get_inputs()[0].name
+        self._scale = (1.0 / (255.0 * IMAGENET_STD)).astype(np.float32).reshape(1, 3, 1, 1)
+        self._shift = (-IMAGENET_MEAN / IMAGENET_STD).astype(np.float32).reshape(1, 3, 1, 1)
 
     def embed(self, rgb: np.ndarray, boxes_2d: np.ndarray, masks: Sequence[np.ndarray] | None = None) -> np.ndarray:
         crops = crop_boxes(rgb, boxes_2d, self.crop_size)
         if len(crops) == 0:
             return np.zeros((0, self.dim), np.float32)
-        x = (crops.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD
-        x = np.ascontiguousarray(x.transpose(0, 3, 1, 2))
+        x = np.ascontiguousarray(crops.transpose(0, 3, 1, 2), np.float32)  # NCHW
+        x *= self._scale
+        x += self._shift  # (x / 255 - mean) / std in two in-place passes
         feats = self.session.run(None, {self.input_name: x})[0]
         return l2_normalize(feats.reshape(len(crops), -1))
 
@@ -270,7 +278,7 @@ class HistHogEmbedder:
 def make_embedder(cfg: AppearanceConfig) -> Embedder:
     """The embedder named by ``cfg.embedder``."""
     if cfg.embedder == "mobilenetv2":
-        return MobileNetV2Embedder(cfg.onnx_cache, cfg.crop_size)
+        return MobileNetV2Embedder(cfg.onnx_cache, cfg.crop_size, threads=cfg.threads)
     if cfg.embedder == "histhog":
         return HistHogEmbedder()
     raise ConfigError(f'appearance.embedder must be "mobilenetv2" or "histhog", got {cfg.embedder!r}')

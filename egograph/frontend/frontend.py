@@ -9,7 +9,9 @@ After each yield, :attr:`FrontEnd.last_timings_ms` holds the per-stage times
 of the yielded frame in milliseconds: ``mask_filter``, ``lifting`` (depth
 edges, Eq. 3, voxels, BOX_PCA), ``motion`` (the tracker step and Eq. 1-2 run
 when that frame was pushed; in lookahead mode it scores an older frame) and
-``appearance``, plus ``total``.
+``appearance``, plus ``total``; :attr:`FrontEnd.last_cpu_ms` has the same
+keys in CPU time of the process (all threads), the figure a busy machine
+distorts least.
 """
 
 from __future__ import annotations
@@ -85,28 +87,30 @@ class FrontEnd:
         self.embedder = embedder if embedder is not None else make_embedder(cfg.appearance)
         self.motion = MotionDetector(cfg.motion, intrinsics, tracker) if cfg.motion.enabled else None
         self.last_timings_ms: dict[str, float] = {}
+        self.last_cpu_ms: dict[str, float] = {}
+        self._detect_cpu_ms: dict[str, float] = {}
 
     def detect(self, frame: Frame) -> tuple[list[Detection], dict[str, float], np.ndarray | None]:
         """Filter, lift, box and embed one frame (no motion scores yet).
         Returns ``(detections, timings_ms, depth_edges)``."""
         check_frame(frame, self.intrinsics, self.source)
         cfg = self.cfg
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         masks = filter_masks(frame.mask, frame.depth, cfg.mask_filter, frame.hand_mask, frame.index, self.source)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         edges = None
         if cfg.lifting.depth_edge_threshold_m > 0:
             edges = depth_edges(frame.depth, cfg.lifting.depth_edge_threshold_m, masks.valid_depth)
         lifted: list[LiftedMask] = lift_masks(
             masks, frame.depth, self.K_inv, frame.T_world_camera, cfg.lifting, edges=edges
         )
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         rows = [lm.index for lm in lifted]
         emb = None
         if rows:
             boxes = masks.bbox_2d[rows]
             emb = self.embedder.embed(frame.rgb, boxes, _mask_crops(masks, rows))
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         dets = []
         for j, lm in enumerate(lifted):
             k = lm.index
@@ -126,6 +130,8 @@ class FrontEnd:
             "lifting": (t2 - t1) * 1e3,
             "appearance": (t3 - t2) * 1e3,
         }
+        cpu = {"mask_filter": (c1 - c0) * 1e3, "lifting": (c2 - c1) * 1e3, "appearance": (c3 - c2) * 1e3}
+        self._detect_cpu_ms = cpu  # read by push (detect's return value is unchanged)
         share = cfg.motion.depth_edge_threshold_m == cfg.lifting.depth_edge_threshold_m
         return dets, timings, edges if share else None
 
@@ -139,13 +145,16 @@ class FrontEnd:
 
     def reset(self) -> None:
         """Forget every buffered frame (the start of a new sequence)."""
-        self._pending: deque[tuple[Frame, list[Detection], dict[str, float]]] = deque()
+        # (frame, detections, wall ms, CPU ms) per buffered frame
+        self._pending: deque[tuple[Frame, list[Detection], dict[str, float], dict[str, float]]] = deque()
         if self.motion is not None:
             self.motion.reset()
 
     def _emit(self, entry) -> tuple[Frame, list[Detection]]:
-        frame, dets, timings = entry
+        frame, dets, timings, cpu = entry
         timings["total"] = sum(timings.get(s, 0.0) for s in STAGES)
+        cpu["total"] = sum(cpu.get(s, 0.0) for s in STAGES)
+        self.last_cpu_ms = cpu
         self.last_timings_ms = timings
         return frame, dets
 
@@ -159,12 +168,13 @@ class FrontEnd:
         dets, timings, edges = self.detect(frame)
         if self.motion is None:
             timings["motion"] = 0.0
-            yield self._emit((frame, dets, timings))
+            yield self._emit((frame, dets, timings, {**self._detect_cpu_ms, "motion": 0.0}))
             return
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ready = self.motion.push(frame, edges)
         timings["motion"] = (time.perf_counter() - t0) * 1e3
-        self._pending.append((frame, dets, timings))
+        cpu = {**self._detect_cpu_ms, "motion": (time.process_time() - c0) * 1e3}
+        self._pending.append((frame, dets, timings, cpu))
         for scored_frame, scores in ready:
             yield from self._release(self._pending, scored_frame, scores, self._emit)
 

@@ -129,6 +129,39 @@ def mask_motion_scores(
     }
 
 
+def _window_motion(mean_step: np.ndarray, has: np.ndarray, steps: int, fill: str = "mean") -> np.ndarray:
+    """``m`` of Eq. 1-2 per mask from its mean step lengths ``mean_step``
+    (S, M), where ``has`` (S, M) says which displacements had points: the
+    sum over the ``S`` displacements, scaled to ``steps`` (a window cut at
+    the end of the sequence is shorter), with each missing displacement
+
+    * ``"mean"``: the mean of the displacements that have points (the sum
+      of the observed ones scaled to the window);
+    * ``"interpolate"``: linearly interpolated in time between the nearest
+      observed displacements before and after it (held at the first / last
+      one outside them). Points are lost exactly when an object accelerates
+      (a grasp, fast motion): the mean of the slow early steps would
+      underestimate the missing fast ones.
+
+    Both equal the plain sum when every displacement has points.
+    """
+    S = mean_step.shape[0]
+    if fill == "mean":
+        filled_sum = S * mean_step.sum(axis=0) / np.maximum(has.sum(axis=0), 1)
+    else:
+        idx = np.arange(S)[:, None]
+        prev = np.maximum.accumulate(np.where(has, idx, -1), axis=0)
+        nxt = np.flip(np.minimum.accumulate(np.flip(np.where(has, idx, S), axis=0), axis=0), axis=0)
+        prev_c, nxt_c = np.clip(prev, 0, S - 1), np.clip(nxt, 0, S - 1)
+        cols = np.arange(mean_step.shape[1])[None, :]
+        a, b = mean_step[prev_c, cols], mean_step[nxt_c, cols]
+        span = np.maximum(nxt - prev, 1)
+        w = np.where((prev >= 0) & (nxt < S), (idx - prev) / span, np.where(prev >= 0, 0.0, 1.0))
+        filled = np.where(has, mean_step, (1 - w) * a + w * b)
+        filled_sum = np.where(has.any(axis=0), filled.sum(axis=0), 0.0)
+    return max(int(steps), 1) * filled_sum / max(S, 1)
+
+
 def _steps(P: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per-step lengths (S, K), unit vectors (S, K, 3) and validity (S, K) of trajectories (L, K, 3)."""
     dp = P[1:] - P[:-1]
@@ -150,6 +183,7 @@ def mask_motion_scores_stepwise(
     min_valid_steps: int = 1,
     max_step: float = np.inf,
     min_points: int = 1,
+    fill: str = "mean",
 ) -> dict[int, MotionScore]:
     """Eq. 1-2 with the two means swapped, which is exact on complete tracks
     and robust to tracks that end early.
@@ -159,8 +193,8 @@ def mask_motion_scores_stepwise(
     displacement ``i`` is averaged over the points of the mask that are
     tracked at that step, so points lost when the object starts to move (2D
     trackers lose weakly textured objects exactly then) do not pull the
-    motion of the later steps towards zero. ``m`` is scaled to ``steps``
-    displacements when some steps have no point at all. Points need
+    motion of the later steps towards zero. Displacements with no point at
+    all are filled as :func:`_window_motion` says (``fill``). Points need
     ``min_valid_steps`` valid displacements (a step is valid as in
     :func:`point_motion_scores`); ``owner`` (K,) gives each point's mask id
     at the scored frame (0 = none).
@@ -189,13 +223,116 @@ def mask_motion_scores_stepwise(
     n_steps = np.maximum(has.sum(axis=0), 1)
     mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
     mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
-    m = max(int(steps), 1) * mean_step.sum(axis=0) / n_steps
+    m = _window_motion(mean_step, has, steps, fill)
     dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
     npts = np.bincount(inv, minlength=M)
     moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
     return {
         int(i): MotionScore(float(a), float(b), int(c), bool(f)) for i, a, b, c, f in zip(ids, m, dn, npts, moving)
     }
+
+
+def mask_motion_scores_per_step(
+    P: np.ndarray,
+    owners: np.ndarray,
+    steps: int,
+    tau_m: float,
+    tau_d: float,
+    near: np.ndarray | None = None,
+    min_valid_steps: int = 1,
+    max_step: float = np.inf,
+    min_points: int = 1,
+    fill: str = "mean",
+) -> dict[int, MotionScore]:
+    """Eq. 1-2 with the points of each displacement taken from the mask at
+    that displacement (mask ids must be stable over the window).
+
+    ``P`` (L, K, 3) are world trajectories of every point tracked anywhere
+    in the window (NaN where a point is not tracked or has no depth),
+    ``owners`` (L, K) the mask id under each point in each frame (0 = none).
+    Displacement ``i`` of point ``n`` belongs to mask ``M_j`` when the point
+    lies on ``M_j`` at both ends (``owners[i-1, n] == owners[i, n] == j``),
+    is valid as in :func:`point_motion_scores`, and (with ``near`` (L, K))
+    the point is within range at one of its ends. Then, as in
+    :func:`mask_motion_scores_stepwise`, ``m^{M_j} = sum_i mean_n
+    ||Delta p_{n,i}||`` and ``d^{M_j} = mean_i mean_n Delta p_{n,i} /
+    ||Delta p_{n,i}||`` over the displacements with points (the others
+    filled as :func:`_window_motion` says, ``fill``). On complete tracks that never leave their mask
+    this equals Eq. 2 of Eq. 1; it differs in that points lost when an object
+    starts to move (or hidden by the grasping hand) are replaced, step by
+    step, by the points seeded on the mask since. A point needs
+    ``min_valid_steps`` valid displacements. ``num_points`` counts distinct
+    points.
+    """
+    P = np.asarray(P, dtype=np.float64)
+    O = np.asarray(owners).astype(np.int64, copy=False)
+    if P.ndim != 3 or P.shape[2] != 3 or O.shape != P.shape[:2]:
+        raise ValueError(f"trajectories must be (L, K, 3) with owners (L, K), got {P.shape}, {O.shape}")
+    if P.shape[0] < 2 or P.shape[1] == 0:
+        return {}
+    norm, unit, ok = _steps(P, max_step)
+    own = O[1:]
+    ok &= (O[:-1] == own) & (own != 0)
+    if near is not None:
+        nr = np.asarray(near, bool)
+        ok &= nr[:-1] | nr[1:]
+    ok &= (ok.sum(axis=0) >= max(int(min_valid_steps), 1))[None, :]
+    if not ok.any():
+        return {}
+    si, ki = np.nonzero(ok)
+    ids, inv = np.unique(own[si, ki], return_inverse=True)
+    M, S = len(ids), norm.shape[0]
+    cell = si * M + inv
+    n = np.bincount(cell, minlength=S * M).reshape(S, M).astype(np.float64)
+    sm = np.bincount(cell, weights=norm[si, ki], minlength=S * M).reshape(S, M)
+    u = unit[si, ki]
+    su = np.stack([np.bincount(cell, weights=u[:, c], minlength=S * M) for c in range(3)], axis=-1).reshape(S, M, 3)
+    has = n > 0
+    n_steps = np.maximum(has.sum(axis=0), 1)
+    mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
+    mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
+    m = _window_motion(mean_step, has, steps, fill)
+    dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
+    pair = np.unique(inv * P.shape[1] + ki)  # distinct (mask, point)
+    npts = np.bincount(pair // P.shape[1], minlength=M)
+    moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
+    return {
+        int(i): MotionScore(float(a), float(b), int(c), bool(f)) for i, a, b, c, f in zip(ids, m, dn, npts, moving)
+    }
+
+
+def sample_depth(depth: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Depth at sub-pixel points ``xy`` (K, 2) (pixel centres at integers):
+    bilinear over the valid (finite) pixels of the 2 x 2 neighbourhood,
+    renormalised; NaN where the nearest pixel is invalid or outside the image.
+
+    Nearest-pixel depth makes a point tracked with sub-pixel accuracy jump by
+    whole-pixel depth steps, which on a surface seen at a grazing angle are
+    centimetres per frame of spurious 3D motion.
+    """
+    D = np.asarray(depth)
+    H, W = D.shape
+    x = np.asarray(xy, np.float64)[:, 0]
+    y = np.asarray(xy, np.float64)[:, 1]
+    out = np.full(len(x), np.nan)
+    with np.errstate(invalid="ignore"):
+        inside = (x > -0.5) & (x < W - 0.5) & (y > -0.5) & (y < H - 0.5)
+    if not inside.any():
+        return out
+    x, y = np.clip(x[inside], 0, W - 1), np.clip(y[inside], 0, H - 1)
+    x0 = np.minimum(np.floor(x).astype(np.int64), W - 2) if W > 1 else np.zeros(len(x), np.int64)
+    y0 = np.minimum(np.floor(y).astype(np.int64), H - 2) if H > 1 else np.zeros(len(y), np.int64)
+    x1, y1 = np.minimum(x0 + 1, W - 1), np.minimum(y0 + 1, H - 1)
+    fx, fy = x - x0, y - y0
+    nb = np.stack([D[y0, x0], D[y0, x1], D[y1, x0], D[y1, x1]], axis=1).astype(np.float64)
+    w = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    ok = np.isfinite(nb)
+    w = np.where(ok, w, 0.0)
+    ws = w.sum(axis=1)
+    z = (w * np.where(ok, nb, 0.0)).sum(axis=1) / np.where(ws > 0, ws, 1.0)
+    nearest = D[np.rint(y).astype(np.int64), np.rint(x).astype(np.int64)]
+    out[inside] = np.where(np.isfinite(nearest) & (ws > 0), z, np.nan)
+    return out
 
 
 # --------------------------------------------------------------------------- detector
@@ -212,6 +349,8 @@ class _Rec:
     ids: np.ndarray  # (K,) int64 ascending chain ids alive at this frame (incremental mode)
     xy: np.ndarray  # (K, 2) float32
     P: np.ndarray  # (K, 3) world positions, NaN when no valid depth
+    z: np.ndarray  # (K,) depth of each point in this frame, NaN when invalid
+    own: np.ndarray  # (K,) mask id under each point in this frame (0 = none)
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -242,10 +381,16 @@ class MotionDetector:
             raise ConfigError(f'motion.mode must be "causal" or "lookahead", got {cfg.mode!r}')
         if cfg.window < 2:
             raise ConfigError(f"motion.window must be >= 2, got {cfg.window}")
-        if cfg.aggregate not in ("stepwise", "points"):
-            raise ConfigError(f'motion.aggregate must be "stepwise" or "points", got {cfg.aggregate!r}')
+        if cfg.aggregate not in ("stepwise", "per_step", "points"):
+            raise ConfigError(f'motion.aggregate must be "stepwise", "per_step" or "points", got {cfg.aggregate!r}')
         if cfg.grid_size < 1:
             raise ConfigError(f"motion.grid_size must be >= 1, got {cfg.grid_size}")
+        if cfg.fill_missing not in ("mean", "interpolate"):
+            raise ConfigError(f'motion.fill_missing must be "mean" or "interpolate", got {cfg.fill_missing!r}')
+        if cfg.near_rule not in ("reference", "window"):
+            raise ConfigError(f'motion.near_rule must be "reference" or "window", got {cfg.near_rule!r}')
+        if cfg.depth_sampling not in ("bilinear", "nearest"):
+            raise ConfigError(f'motion.depth_sampling must be "bilinear" or "nearest", got {cfg.depth_sampling!r}')
         self.cfg = cfg
         self.intrinsics = intrinsics
         self.K_inv = intrinsics.K_inv
@@ -260,6 +405,12 @@ class MotionDetector:
         gy = (np.arange(N) + 0.5) * H / N - 0.5
         X, Y = np.meshgrid(gx, gy)  # row-major: cell = iy * N + ix
         self._grid = np.stack([X.ravel(), Y.ravel()], axis=1).astype(np.float32)
+        # seed candidates per cell: an s x s sub-grid of the cell, nearest to its centre first
+        S = max(int(cfg.seed_subgrid), 1)
+        o = (np.arange(S) - (S - 1) / 2) / S
+        ox, oy = np.meshgrid(o * W / N, o * H / N)
+        order = np.argsort(np.hypot(ox, oy).ravel(), kind="stable")
+        self._seed_offsets = np.stack([ox.ravel(), oy.ravel()], axis=1)[order].astype(np.float32)  # (S*S, 2)
 
     # ---------------------------------------------------------------- helpers
 
@@ -270,13 +421,17 @@ class MotionDetector:
         return iy * N + ix
 
     def _sample(self, rec: _Rec, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest-pixel depth, world position (Eq. 3) and owning mask id of
-        ``xy``. A point on a hand or off every mask has no world position (a
-        hand passing over a point drags it along: that is not object motion)."""
+        """Depth (:func:`sample_depth`, ``motion.depth_sampling``), world
+        position (Eq. 3) and owning mask id (nearest pixel) of ``xy``. A point
+        on a hand or off every mask has no world position (a hand passing over
+        a point drags it along: that is not object motion)."""
         H, W = rec.depth.shape
         c = np.clip(np.rint(xy[:, 0]).astype(np.int64), 0, W - 1)
         r = np.clip(np.rint(xy[:, 1]).astype(np.int64), 0, H - 1)
-        d = rec.depth[r, c].astype(np.float64)
+        if self.cfg.depth_sampling == "bilinear":
+            d = sample_depth(rec.depth, xy)
+        else:
+            d = rec.depth[r, c].astype(np.float64)
         owner = rec.owner_img[r, c]
         d_lift = np.where(owner != 0, d, np.nan)
         P = backproject(xy[:, 0], xy[:, 1], d_lift, self.K_inv, rec.frame.T_world_camera)  # NaN depth -> NaN
@@ -310,7 +465,21 @@ class MotionDetector:
         if frame.hand_mask is not None:
             owner = np.where(frame.hand_mask != 0, 0, owner)
         empty = np.zeros(0, np.int64)
-        return _Rec(frame, _gray(frame.rgb), depth, owner, empty, np.zeros((0, 2), np.float32), np.zeros((0, 3)))
+        return _Rec(frame, _gray(frame.rgb), depth, owner, empty, np.zeros((0, 2), np.float32), np.zeros((0, 3)),
+                    np.zeros(0), empty)
+
+    def _seeds(self, rec: _Rec, centres: np.ndarray) -> np.ndarray:
+        """One new point per free grid cell (``centres`` (F, 2)): the cell
+        centre when it is eligible (on a mask, valid depth in range), else the
+        first eligible point of the cell's ``seed_subgrid`` sub-grid (nearest
+        to the centre first), so small and partly hidden masks get points."""
+        J = len(self._seed_offsets)
+        cand = (centres[:, None, :] + self._seed_offsets[None, :, :]).reshape(-1, 2)
+        d, _, owner = self._sample(rec, cand)
+        ok = self._eligible(d, owner).reshape(-1, J)
+        first = np.argmax(ok, axis=1)
+        has = ok[np.arange(len(ok)), first]
+        return cand.reshape(-1, J, 2)[np.flatnonzero(has), first[has]]
 
     def _reproject(self, P: np.ndarray, xy: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
         """Where world points ``P`` appear in a camera at ``T_world_camera`` if
@@ -347,49 +516,93 @@ class MotionDetector:
                 ids, xy = ids[~far], xy[~far]
         free = np.ones(len(self._grid), bool)
         free[self._cells(xy)] = False
-        cand = self._grid[free]
-        d, _, owner = self._sample(rec, cand)
-        seeds = cand[self._eligible(d, owner)]
+        seeds = self._seeds(rec, self._grid[free])
         new_ids = np.arange(self._next_id, self._next_id + len(seeds), dtype=np.int64)
         self._next_id += len(seeds)
         rec.ids = np.concatenate([ids, new_ids])
         rec.xy = np.concatenate([xy, seeds]).astype(np.float32)
-        _, rec.P, _ = self._sample(rec, rec.xy)
+        rec.z, rec.P, rec.own = self._sample(rec, rec.xy)
 
     def _trajectories(self, recs: list[_Rec], ref: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """World trajectories (L, K, 3) of the points of ``recs[ref]``, their
-        depth and owning mask at the reference frame."""
+        depths (L, K) in every frame (NaN where lost or invalid) and their
+        owning mask (K,) at the reference frame. With ``require_same_mask``
+        a point has no position in the frames where it is not on the mask
+        it belongs to at the reference frame (it slipped onto another
+        object or the background: not the motion of its mask)."""
         r = recs[ref]
         if self.incremental:
             q_ids, q_xy = r.ids, r.xy
             P = np.full((len(recs), len(q_ids), 3), np.nan)
+            Z = np.full((len(recs), len(q_ids)), np.nan)
+            O = np.zeros((len(recs), len(q_ids)), np.int64)
             for l, rec in enumerate(recs):
                 if len(rec.ids) == 0 or len(q_ids) == 0:
                     continue
                 pos = np.clip(np.searchsorted(rec.ids, q_ids), 0, len(rec.ids) - 1)
                 hit = rec.ids[pos] == q_ids
                 P[l, hit] = rec.P[pos[hit]]
+                Z[l, hit] = rec.z[pos[hit]]
+                O[l, hit] = rec.own[pos[hit]]
         else:
             d0, _, own0 = self._sample(r, self._grid)
             q_xy = self._grid[self._eligible(d0, own0)]
             P = np.full((len(recs), len(q_xy), 3), np.nan)
+            Z = np.full((len(recs), len(q_xy)), np.nan)
+            O = np.zeros((len(recs), len(q_xy)), np.int64)
             if len(q_xy):
                 tracks, vis = self.tracker.track([x.gray for x in recs], q_xy, query_frame=ref)
                 for l, rec in enumerate(recs):
-                    _, Pl, _ = self._sample(rec, np.asarray(tracks[l], np.float32))
+                    zl, Pl, ol = self._sample(rec, np.asarray(tracks[l], np.float32))
                     P[l] = np.where(vis[l][:, None], Pl, np.nan)
+                    Z[l] = np.where(vis[l], zl, np.nan)
+                    O[l] = np.where(vis[l], ol, 0)
         d_ref, _, owner = self._sample(r, q_xy)
-        return P, d_ref, owner
+        Z[ref] = d_ref
+        if self.cfg.require_same_mask:
+            off = O != np.asarray(owner, np.int64)[None, :]
+            P[off] = np.nan
+            Z[off] = np.nan
+        return P, Z, owner
+
+    def _window_trajectories(self, recs: list[_Rec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Incremental mode: world positions (L, K, 3), depths (L, K) and
+        mask ids (L, K) of every chain alive somewhere in the window."""
+        ids = np.unique(np.concatenate([r.ids for r in recs]))
+        L, K = len(recs), len(ids)
+        P = np.full((L, K, 3), np.nan)
+        Z = np.full((L, K), np.nan)
+        O = np.zeros((L, K), np.int64)
+        for l, rec in enumerate(recs):
+            if len(rec.ids):
+                col = np.searchsorted(ids, rec.ids)  # every rec id is in ids
+                P[l, col], Z[l, col], O[l, col] = rec.P, rec.z, rec.own
+        return P, Z, O
+
+    def _near(self, Z: np.ndarray, ref: int) -> np.ndarray:
+        """The points (K,) that count: within ``max_point_depth_m`` of the
+        camera at the scored frame (``near_rule = "reference"``), or at any
+        frame of the window where they are tracked (``"window"``)."""
+        lim = self.cfg.max_point_depth_m
+        with np.errstate(invalid="ignore"):
+            if self.cfg.near_rule == "window":
+                return np.any(Z < lim, axis=0) & np.isfinite(Z[ref])
+            return Z[ref] < lim
 
     def _score(self, recs: list[_Rec], ref: int) -> tuple[Frame, dict[int, MotionScore]]:
         cfg = self.cfg
-        P, d_ref, owner = self._trajectories(recs, ref)
-        with np.errstate(invalid="ignore"):
-            near = np.isfinite(d_ref) & (d_ref < cfg.max_point_depth_m)
-        owner = np.where(near, owner, 0)
-        if cfg.aggregate == "stepwise":
+        if cfg.aggregate == "per_step" and self.incremental:
+            P, Z, O = self._window_trajectories(recs)
+            with np.errstate(invalid="ignore"):
+                near = Z < cfg.max_point_depth_m
+            scores = mask_motion_scores_per_step(P, O, cfg.window, cfg.tau_m, cfg.tau_d, near, cfg.min_valid_steps,
+                                                 cfg.max_step_m, cfg.min_points_per_mask, cfg.fill_missing)
+            return recs[ref].frame, scores
+        P, Z, owner = self._trajectories(recs, ref)
+        owner = np.where(self._near(Z, ref), owner, 0)
+        if cfg.aggregate in ("stepwise", "per_step"):  # per_step with a window tracker: its points only
             scores = mask_motion_scores_stepwise(P, owner, cfg.window, cfg.tau_m, cfg.tau_d, cfg.min_valid_steps,
-                                                 cfg.max_step_m, cfg.min_points_per_mask)
+                                                 cfg.max_step_m, cfg.min_points_per_mask, cfg.fill_missing)
         else:
             m, d, valid = point_motion_scores(P, cfg.window, cfg.min_valid_steps, cfg.max_step_m)
             scores = mask_motion_scores(m, d, np.where(valid, owner, 0), cfg.tau_m, cfg.tau_d,

@@ -56,12 +56,18 @@ class LKTracker:
     returns within ``fb_threshold_px`` of where it started, and it stays inside
     the image."""
 
-    def __init__(self, win_size: int = 21, max_level: int = 3, fb_threshold_px: float = 1.0):
+    def __init__(self, win_size: int = 21, max_level: int = 3, fb_threshold_px: float = 1.0,
+                 min_eig_threshold: float = 1e-4, zero_motion: str = "failed", compete_ratio: float = 0.8):
         if win_size < 3 or max_level < 0:
             raise ConfigError(f"motion.lk_win_size must be >= 3 and lk_max_level >= 0, got {win_size}, {max_level}")
+        if zero_motion not in ("failed", "compete", "off"):
+            raise ConfigError(f'motion.lk_zero_motion must be "failed", "compete" or "off", got {zero_motion!r}')
         self.win = (int(win_size), int(win_size))
         self.max_level = int(max_level)
         self.fb_threshold_px = float(fb_threshold_px)
+        self.min_eig_threshold = float(min_eig_threshold)
+        self.zero_motion = zero_motion
+        self.compete_ratio = float(compete_ratio)
         self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
 
     def _lk(self, a: np.ndarray, b: np.ndarray, p: np.ndarray, init: np.ndarray | None = None):
@@ -70,11 +76,11 @@ class LKTracker:
         if init is not None:
             guess = np.ascontiguousarray(init.reshape(-1, 1, 2), np.float32)
             flags = cv2.OPTFLOW_USE_INITIAL_FLOW
-        q, st, _ = cv2.calcOpticalFlowPyrLK(
-            a, b, p.reshape(-1, 1, 2), guess, winSize=self.win, maxLevel=self.max_level,
-            criteria=self._criteria, flags=flags,
+        q, st, err = cv2.calcOpticalFlowPyrLK(
+            a, b, np.ascontiguousarray(p.reshape(-1, 1, 2), np.float32), guess, winSize=self.win,
+            maxLevel=self.max_level, criteria=self._criteria, flags=flags, minEigThreshold=self.min_eig_threshold,
         )
-        return q.reshape(-1, 2), st.reshape(-1).astype(bool)
+        return q.reshape(-1, 2), st.reshape(-1).astype(bool), err.reshape(-1)
 
     def step(
         self, prev_gray: np.ndarray, next_gray: np.ndarray, xy: np.ndarray, init_xy: np.ndarray | None = None
@@ -82,33 +88,43 @@ class LKTracker:
         """Advance points ``xy`` (K, 2) from ``prev_gray`` to ``next_gray``:
         ``(xy_next (K, 2) float32, ok (K,) bool)``. ``init_xy`` (K, 2) is an
         optional first guess of the new positions (e.g. the points reprojected
-        with the new camera pose), which lets LK follow fast camera rotations;
-        points that fail from the guess are retried from zero motion."""
+        with the new camera pose), which lets LK follow fast camera rotations.
+        Zero motion (``zero_motion``), what an object carried along with a
+        turning head does in the image, is tried as well: ``"failed"`` for the
+        points that fail from the guess, ``"compete"`` for every point (the
+        zero-motion answer wins where the guess failed or where its LK
+        residual is below ``compete_ratio`` times the guess's), ``"off"``."""
         p0 = np.ascontiguousarray(np.asarray(xy, dtype=np.float32).reshape(-1, 2))
         if len(p0) == 0:
             return p0.copy(), np.zeros(0, bool)
         a, b = _as_gray_u8(prev_gray), _as_gray_u8(next_gray)
         if init_xy is None:
-            return self._fb(a, b, p0, None)
+            return self._fb(a, b, p0, None)[:2]
         init = np.asarray(init_xy, np.float32).reshape(-1, 2)
         init = np.where(np.isfinite(init), init, p0)
-        p1, ok = self._fb(a, b, p0, init)
-        retry = np.flatnonzero(~ok)
-        if len(retry):  # e.g. an object carried along with a turning head: the static guess is wrong
-            p1r, okr = self._fb(a, b, p0[retry], None)
-            p1[retry[okr]] = p1r[okr]
-            ok[retry[okr]] = True
+        p1, ok, err = self._fb(a, b, p0, init)
+        if self.zero_motion == "compete":
+            p1z, okz, errz = self._fb(a, b, p0, None)
+            use = okz & (~ok | (errz < self.compete_ratio * err))
+            p1[use] = p1z[use]
+            ok |= use
+        elif self.zero_motion == "failed":
+            retry = np.flatnonzero(~ok)
+            if len(retry):  # e.g. an object carried along with a turning head: the static guess is wrong
+                p1r, okr, _ = self._fb(a, b, p0[retry], None)
+                p1[retry[okr]] = p1r[okr]
+                ok[retry[okr]] = True
         return p1, ok
 
     def _fb(self, a: np.ndarray, b: np.ndarray, p0: np.ndarray, init: np.ndarray | None):
-        p1, st1 = self._lk(a, b, p0, init)
+        p1, st1, err = self._lk(a, b, p0, init)
         # the backward pass starts from the reverse of the guessed motion, never from the answer
-        p0b, st2 = self._lk(b, a, p1, None if init is None else p1 - (init - p0))
+        p0b, st2, _ = self._lk(b, a, p1, None if init is None else p1 - (init - p0))
         fb = np.linalg.norm(p0b - p0, axis=1)
         h, w = b.shape[:2]
         inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
         ok = st1 & st2 & (fb <= self.fb_threshold_px) & inside & np.all(np.isfinite(p1), axis=1)
-        return p1, ok
+        return p1, ok, err
 
     def track(
         self, frames_gray: list[np.ndarray], query_xy: np.ndarray, query_frame: int = 0
@@ -263,13 +279,17 @@ class CoTracker3Tracker:
 
 def make_point_tracker(cfg) -> PointTracker:
     """The tracker named by ``cfg.tracker`` (a :class:`~egograph.config.MotionConfig`)."""
+
+    def lk() -> LKTracker:
+        return LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px, cfg.lk_min_eig_threshold,
+                         cfg.lk_zero_motion)
+
     if cfg.tracker == "lk":
-        return LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px)
+        return lk()
     if cfg.tracker == "dis":
         return DISFlowTracker("fast", cfg.fb_threshold_px)
     if cfg.tracker == "lk+dis":
-        return HybridTracker(LKTracker(cfg.lk_win_size, cfg.lk_max_level, cfg.fb_threshold_px),
-                             DISFlowTracker("fast", cfg.fb_threshold_px))
+        return HybridTracker(lk(), DISFlowTracker("fast", cfg.fb_threshold_px))
     if cfg.tracker == "cotracker3":
         return CoTracker3Tracker(cfg.cotracker_checkpoint)
     raise ConfigError(f'motion.tracker must be "lk", "dis", "lk+dis" or "cotracker3", got {cfg.tracker!r}')
