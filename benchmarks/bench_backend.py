@@ -11,6 +11,15 @@ input trajectory and reports evo's APE (translation RMSE) before/after.
     python benchmarks/bench_backend.py --frames 600   # smaller
     python benchmarks/bench_backend.py --mode online --json
 
+On a real run's tracker output (``--sequence``): one ``egograph run`` in
+``online`` mode records the ``FrameResult`` s its back end receives (front end
+and tracker included, cached in a pickle), then each mode replays them in its
+own process: median/p95 wall and CPU ms per ``update``, ``finalize``
+seconds, and the camera ATE against ``gt/poses.txt`` where there is one.
+
+    python benchmarks/bench_backend.py --sequence /tmp/apartment --frames 300
+    python benchmarks/bench_backend.py --sequence SEQ --cache results.pkl --set backend.trajectory_preset=tum
+
 Targets (issue 5): online <= 5 ms median / 20 ms p95 / 300 MB;
 online-slam <= 15 ms median / 30 ms p95, memory flat; offline <= 5 s per
 3000 frames.
@@ -116,13 +125,148 @@ def run_mode(mode: str, frames: int, seed: int) -> dict:
     return out
 
 
+def record_results(seq: str, frames: int | None, cache: Path) -> int:
+    """Run the pipeline (``online``) on ``seq`` once and pickle the
+    ``FrameResult`` s handed to the back end (before its update)."""
+    import copy
+    import pickle
+    import tempfile
+
+    import egograph.backend as backend
+    from egograph.config import load_config
+    from egograph.pipeline import run_sequence
+
+    real = backend.make_estimator
+    recorded = []
+
+    class Recording:
+        def __init__(self, est):
+            self.est = est
+
+        def update(self, result):
+            recorded.append(copy.deepcopy(result))
+            return self.est.update(result)
+
+        def __getattr__(self, name):
+            return getattr(self.est, name)
+
+    backend.make_estimator = lambda mode, cfg: Recording(real(mode, cfg))
+    try:
+        cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "dense.toml")
+        cfg.pipeline.mode = "online"
+        with tempfile.TemporaryDirectory() as out:
+            run_sequence(seq, cfg, out, max_frames=frames, progress=False)
+    finally:
+        backend.make_estimator = real
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    with open(cache, "wb") as f:
+        pickle.dump(recorded, f)
+    return len(recorded)
+
+
+def _overrides(items: list[str]) -> dict:
+    out = {}
+    for item in items:
+        k, v = item.split("=", 1)
+        low = v.lower()
+        if low in ("true", "false"):
+            out[k] = low == "true"
+            continue
+        try:
+            out[k] = int(v)
+        except ValueError:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
+def replay_mode(mode: str, cache: Path, seq: str, overrides: dict) -> dict:
+    """Replay recorded ``FrameResult`` s through ``mode``'s estimator."""
+    import pickle
+
+    from egograph.backend import make_estimator
+    from egograph.config import load_config
+    from egograph.io.sequence import open_sequence
+
+    with open(cache, "rb") as f:
+        results = pickle.load(f)
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "dense.toml", overrides)
+    est = make_estimator(mode, cfg)
+    times, cpu = [], []
+    for r in results:
+        t, c = time.perf_counter(), time.process_time()
+        est.update(r)
+        times.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    t, c = time.perf_counter(), time.process_time()
+    fin = est.finalize()
+    fin_s, fin_cpu = time.perf_counter() - t, time.process_time() - c
+    ms = np.array(times) * 1e3
+    out = {
+        "mode": mode, "frames": len(results), "overrides": overrides,
+        "observations_per_frame": float(np.mean([len(r.observations) for r in results])),
+        "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)), "max_ms": float(ms.max()),
+        "cpu_median_ms": float(np.median(cpu) * 1e3), "cpu_p95_ms": float(np.percentile(cpu, 95) * 1e3),
+        "finalize_s": fin_s, "finalize_cpu_s": fin_cpu,
+    }
+    gt = open_sequence(seq).ground_truth()
+    if gt is not None and gt.poses is not None:
+        idx = [r.frame_index for r in results]
+        ref = np.asarray(gt.poses)[idx]
+        out["ape_input_m"] = ape(np.array([r.T_world_camera for r in results]), ref)
+        out["ape_refined_m"] = ape(np.asarray(fin.cameras)[idx], ref)
+    return out
+
+
+def main_sequence(args) -> int:
+    cache = Path(args.cache) if args.cache else Path(__file__).resolve().parent / "results" / "cache" / (
+        f"backend-{Path(args.sequence).name}-f{args.frames or 'all'}.pkl")
+    if not cache.exists():
+        t0 = time.perf_counter()
+        n = record_results(args.sequence, args.frames, cache)
+        print(f"recorded {n} frames of {args.sequence} in {time.perf_counter() - t0:.0f} s -> {cache}")
+    rows = []
+    modes = [args.mode] if args.mode else ["online", "online-slam", "offline"]
+    for mode in modes:
+        cmd = [sys.executable, __file__, "--replay", str(cache), "--sequence", args.sequence, "--mode", mode]
+        for item in args.set or []:
+            cmd += ["--set", item]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        if p.returncode != 0:
+            print(p.stderr, file=sys.stderr)
+            return p.returncode
+        rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    if args.json:
+        print(json.dumps(rows))
+        return 0
+    print(f"{'mode':<12} {'frames':>6} {'obs/frame':>9} {'median ms':>9} {'p95 ms':>7} {'cpu med/p95 ms':>15} "
+          f"{'finalize s':>10}  camera APE (input -> refined)")
+    for r in rows:
+        a = f"{r['ape_input_m']:.4f} -> {r['ape_refined_m']:.4f} m" if "ape_input_m" in r else "-"
+        print(f"{r['mode']:<12} {r['frames']:6d} {r['observations_per_frame']:9.1f} {r['median_ms']:9.2f} "
+              f"{r['p95_ms']:7.2f} {r['cpu_median_ms']:7.2f}/{r['cpu_p95_ms']:<7.2f} {r['finalize_s']:10.2f}  {a}")
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mode", choices=["online", "online-slam", "offline"], default=None)
-    ap.add_argument("--frames", type=int, default=3000)
+    ap.add_argument("--frames", type=int, default=None, help="frames (default 3000; --sequence: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON line (used for the per-mode subprocesses)")
+    ap.add_argument("--sequence", help="a sequence folder: time the back end on a real run's tracker output")
+    ap.add_argument("--cache", help="--sequence: pickle of the recorded FrameResults (made when missing)")
+    ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="--sequence: config override")
+    ap.add_argument("--replay", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.replay:
+        print(json.dumps(replay_mode(args.mode, Path(args.replay), args.sequence, _overrides(args.set or []))))
+        return 0
+    if args.sequence:
+        return main_sequence(args)
+    args.frames = args.frames or 3000
     if args.mode:
         res = run_mode(args.mode, args.frames, args.seed)
         print(json.dumps(res) if args.json else json.dumps(res, indent=2))

@@ -125,7 +125,7 @@ class BackendConfig:
     lag_frames: int = 30  # window of the fixed-lag smoother (online-slam), frames
     static_obs_every: int = 10  # trusted cameras: summarise a still static object's observations into one factor per k
     slam_obs_every: int = 3  # camera variables: a factor for every k-th observation of a still static object
-    trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" (docs/backend.md)
+    trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" | "vio" (docs/backend.md)
     relinearize_threshold: float = 0.01
     covariances: bool = True
     slam_covariances_per_frame: int = 0  # online-slam: exact marginals per frame (stalest first); else conditional on cameras

@@ -82,6 +82,11 @@ TRAJECTORY_NOISE: dict[str, TrajectoryNoise] = {
     "kitti": TrajectoryNoise(1.0, 0.05, 0.02, 0.002, "stereo VO output, outdoor, 10 Hz"),
     # Open-loop visual(-inertial) odometry that drifts: trust only relative motion.
     "vo": TrajectoryNoise(0.5, 0.1, 0.005, 0.002, "open-loop VO, drifts"),
+    # Visual-inertial odometry over a room-scale walk: position drifts by ~1 %
+    # of the distance (a few cm over tens of metres), orientation is held by
+    # the IMU (gravity) to a few mrad; per-frame noise of a few mm / mrad.
+    # (egograph's synthetic ``apartment-drift``: ATE 4 cm after 15 m.)
+    "vio": TrajectoryNoise(0.05, 0.005, 0.005, 0.003, "VIO, position drifts ~1 %, orientation IMU-held"),
 }
 
 
