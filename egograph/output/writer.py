@@ -86,16 +86,16 @@ def make_temp(path: Path, suffix: str = ".tmp") -> str:
     return tmp
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically: a temp file in the same folder,
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically: a temp file in the same folder,
     fsync'ed, then ``os.replace``. On any error the temp file is removed and
     an existing ``path`` is left untouched."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = make_temp(path)
     try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
+        with open(tmp, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -103,6 +103,11 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """:func:`atomic_write_bytes` of ``text`` in UTF-8."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def atomic_write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
@@ -585,6 +590,7 @@ __all__ = [
     "read_summary",
     "read_object_points",
     "scene_boxes",
+    "atomic_write_bytes",
     "atomic_write_text",
     "atomic_write_json",
     "dominant_mask_id",

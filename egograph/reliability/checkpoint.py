@@ -33,7 +33,6 @@ import io
 import logging
 import os
 import pickle
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -42,6 +41,7 @@ import numpy as np
 
 from egograph.errors import InputError
 from egograph.observations import FrameResult
+from egograph.output.writer import atomic_write_bytes
 
 log = logging.getLogger("egograph.reliability")
 
@@ -138,27 +138,6 @@ def _loads(data: bytes, resources: _Resources, path: Path) -> Any:
             return resources.named[name]
 
     return _Unpickler(io.BytesIO(data)).load()
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------- journal
@@ -260,7 +239,7 @@ def save_checkpoint(
         journal_entries=int(journal.entries if journal is not None else 0),
     )
     path = checkpoint_dir(out) / STATE_FILE
-    _atomic_write_bytes(path, _dumps(ck, _Resources(_resources_of(frontend))))
+    atomic_write_bytes(path, _dumps(ck, _Resources(_resources_of(frontend))))
     log.info("checkpoint at input frame %d (%d lines in tracks.jsonl)", progress.next_input, tracks_lines)
     return path
 
