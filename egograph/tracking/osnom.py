@@ -78,18 +78,10 @@ class OsnomTracker(Tracker):
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
         return []
 
-    def _new_track(self, det: Detection, frame_index: int) -> Track:
-        t = OsnomTrack(
-            self._next_id,
-            det,
-            frame_index,
-            voxel_size=self.cfg.lifting.voxel_size_m,
-            max_points=self.cfg.tracker.max_points_per_track,
-            outlier_quantile=self.cfg.lifting.outlier_quantile,
-            min_extent=self.cfg.lifting.min_extent_m,
-        )
-        self._next_id += 1
-        return t
+    track_class = OsnomTrack
+
+    def _max_moving_extent(self) -> float:
+        return float("inf")  # OSNOM keeps the front end's raw moving flags
 
     def _associate(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
         tc = self.cfg.tracker

@@ -138,8 +138,14 @@ class Tracker:
             track_id = self._alias[track_id]
         return track_id
 
+    #: the track class this tracker makes (the OSNOM baseline makes its own)
+    track_class = Track
+
+    def _max_moving_extent(self) -> float:
+        return self.cfg.tracker.max_moving_extent_m
+
     def _new_track(self, det: Detection, frame_index: int) -> Track:
-        t = Track(
+        t = self.track_class(
             self._next_id,
             det,
             frame_index,
@@ -147,7 +153,7 @@ class Tracker:
             max_points=self.cfg.tracker.max_points_per_track,
             outlier_quantile=self.cfg.lifting.outlier_quantile,
             min_extent=self.cfg.lifting.min_extent_m,
-            max_moving_extent=self.cfg.tracker.max_moving_extent_m,
+            max_moving_extent=self._max_moving_extent(),
         )
         self._next_id += 1
         return t
