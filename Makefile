@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 DEMO_OUT ?= out/demo
 
-.PHONY: setup sysdeps venv demo test bench clean
+.PHONY: setup sysdeps venv demo test bench readme-images clean
 
 sysdeps:  ## system libraries the wheels need (open3d: libusb, GL, OpenMP)
 	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! ldconfig -p | grep -q libGL.so.1 || ! ldconfig -p | grep -q libgomp.so.1; then \
@@ -38,6 +38,12 @@ test: setup  ## the test suite (exit code 5, no tests collected, is a failure)
 
 bench: setup
 	$(BIN)/python -m egograph.cli bench --suite configs/bench/default.toml
+
+readme-images: demo  ## refresh the README's pictures from a fresh demo run
+	cp $(DEMO_OUT)/run/viz/bev.png docs/images/demo_bev.png
+	cp $(DEMO_OUT)/run/viz/pcl_time.png docs/images/demo_pcl_time.png
+	cp $(DEMO_OUT)/run/viz/pcl_threshold.png docs/images/demo_pcl_threshold.png
+	cp $(DEMO_OUT)/run/viz/overlay.gif docs/images/demo_overlay.gif
 
 clean:
 	rm -rf out runs .pytest_cache
