@@ -84,21 +84,39 @@ def test_tracker_box_relabelled_to_the_landmark_axes():
     np.testing.assert_allclose(e.extent, FULL_EXTENT, atol=1e-12)
 
 
-def test_shape_follows_the_camera_estimate():
-    """``X(t) X̂_t^-1 o``: a camera estimate 10 cm in +x from the input moves the
-    box by 10 cm in +x; a moving node carries the box rigidly."""
+def test_landmark_box_follows_the_graphs_correction():
+    """Cameras refined: ``T_key L̃^-1 o``, L̃ the key's measurements averaged in
+    the input world. One observation, so L̃ = X̂ Z; a graph estimate 10 cm in
+    +x of it moves the box 10 cm in +x. Trusted cameras: o whatever the key."""
     layer = ObjectLayer(Config().backend, object_symbol="l", motion_symbol="o", camera_key=None)
     r = partial_view_results(n=1)[0]
     up = layer.add_frame(r, None, None)
     (key,) = up.new_keys
-    C = make_pose(np.eye(3), np.array([0.1, 0.0, 0.0]))
-    layer.resolve_shapes(lambda f: r.T_world_camera)  # trusted: offset from the key's initial pose
-    T, ext, _ = layer.shaped(key, layer.poses[key], FULL_EXTENT, None, camera_pose=lambda f: C @ r.T_world_camera)
-    np.testing.assert_allclose(T[:3, 3], T_WO[:3, 3] + [0.1, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(T[:3, :3], T_WO[:3, :3], atol=1e-12)
-    # no camera function: the box rides on the key (here the key moved by C)
-    T2, _, _ = layer.shaped(key, C @ layer.poses[key], FULL_EXTENT)
-    np.testing.assert_allclose(T2, C @ T_WO, atol=1e-12)
+    layer.resolve_shapes(lambda f: r.T_world_camera)
+    L_in = r.T_world_camera @ r.observations[0].T_camera_object
+    np.testing.assert_allclose(layer.input_mean(key), L_in, atol=1e-12)
+    C = make_pose(Rotation.from_euler("z", 0.05).as_matrix(), np.array([0.1, 0.0, 0.0]))
+    T, ext, _ = layer.shaped(key, C @ L_in, FULL_EXTENT, None, cameras_refined=True)
+    np.testing.assert_allclose(T, C @ T_WO, atol=1e-12)
+    np.testing.assert_allclose(ext, FULL_EXTENT, atol=1e-12)
+    T2, _, _ = layer.shaped(key, C @ L_in, FULL_EXTENT, None, cameras_refined=False)
+    np.testing.assert_allclose(T2, T_WO, atol=1e-12)
+
+
+def test_moving_node_carries_its_box():
+    """A moving node's box is rigidly attached to the node: moving the node's
+    estimate by C moves the box by C."""
+    layer = ObjectLayer(Config().backend, object_symbol="l", motion_symbol="o", camera_key=None)
+    r = partial_view_results(n=1)[0]
+    r.observations[0].moving = True
+    r.tracks[0].moving = True
+    up = layer.add_frame(r, None, None)
+    (key,) = up.new_keys
+    assert layer.keys.decode(key)[0] == "moving"
+    layer.resolve_shapes(lambda f: r.T_world_camera)
+    C = make_pose(Rotation.from_euler("x", 0.2).as_matrix(), np.array([0.0, 0.3, 0.0]))
+    T, _, _ = layer.shaped(key, C @ layer.poses[key], FULL_EXTENT)
+    np.testing.assert_allclose(T, C @ T_WO, atol=1e-12)
 
 
 def test_shape_covariance_carried_with_the_adjoint():

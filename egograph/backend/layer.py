@@ -81,7 +81,7 @@ class _Track:
     history: list = field(default_factory=list)  # (frame, key, moving) in time order
     first_frame: int = 0
     merged_into: int | None = None
-    pending_shape: tuple | None = None  # (frame, T_camera_box, extent): the tracker's box of this frame
+    pending_shape: tuple | None = None  # (frame, T_world_box, extent, X̂_t): the tracker's box of this frame
 
     @property
     def extent(self) -> np.ndarray:
@@ -105,7 +105,7 @@ class Shape:
     """The tracker's box of one graph key (:meth:`ObjectLayer.resolve_shapes`)."""
 
     frame: int  # the frame it was taken at
-    T_camera_box: np.ndarray  # X̂_t^-1 o: the box in the input camera's frame, axes labelled like the key
+    T_input_box: np.ndarray  # o in the tracker's (input) world, axes labelled like the key
     extent: np.ndarray  # full side lengths, in those labels
     offset: np.ndarray  # T_key^-1 X(t) X̂_t^-1 o at the time it was taken
 
@@ -159,6 +159,10 @@ class ObjectLayer:
         self.dropped: list[tuple[int, int, str]] = []
         self.n_observations = 0
         self.shapes: dict[int, Shape] = {}  # graph key -> the tracker's box (resolve_shapes)
+        # per static key, the information-weighted mean of its measurements in the INPUT world
+        # (X̂_t Z): sums of w_t, w_t t, w_r R; the key's graph estimate against it is the
+        # correction the graph applies to that landmark (camera refinement)
+        self.input_sums: dict[int, list] = {}
 
     # ------------------------------------------------------------------ API
     def add_frame(
@@ -180,6 +184,7 @@ class ObjectLayer:
                 self._drop(up, t, obs.track_id, f"camera pose invalid ({bad})")
             return up
         problems = _frame_problems(result.observations, t)
+        T_in = np.asarray(result.T_world_camera, dtype=np.float64)
         for obs, pb in zip(result.observations, problems):
             reason = pb or self._merged_away(obs)
             if reason is not None:
@@ -187,6 +192,8 @@ class ObjectLayer:
                 continue
             self.n_observations += 1
             self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
+            if not obs.moving:
+                self._add_input_measurement(self.tracks[int(obs.track_id)].key, obs, T_in)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
         self._take_shapes(result, t, up.observed_tracks | {k for k, _ in up.merged})
@@ -240,8 +247,8 @@ class ObjectLayer:
         where cameras are trusted). The tracker's box ``o`` is relabelled to
         the axis permutation closest to the key's rotation (so the estimate
         the tracker adopts keeps the key's axis labels and its next
-        observations are canonicalised consistently) and stored in the input
-        camera's frame, ``X̂_t^-1 o``, with its offset from the key,
+        observations are canonicalised consistently) and stored as it is (the
+        tracker's world) with its offset from the key in the graph's world,
         ``T_key^-1 X(t) X̂_t^-1 o``. Returns the tracks whose shape changed."""
         from egograph.frontend.boxes import canonicalize_box
         from egograph.types import OrientedBox
@@ -250,31 +257,47 @@ class ObjectLayer:
         for j, tr in self.tracks.items():
             if tr.pending_shape is None:
                 continue
-            f, T_cb, ext = tr.pending_shape
+            f, T_ib, ext, T_in = tr.pending_shape
             tr.pending_shape = None
             T_key = self.poses.get(tr.key)
             if tr.merged_into is not None or T_key is None:
                 continue
-            B = np.asarray(camera_pose(f), dtype=np.float64) @ T_cb
+            B = np.asarray(camera_pose(f), dtype=np.float64) @ invert_pose(T_in) @ T_ib
             box = canonicalize_box(OrientedBox(B[:3, 3], B[:3, :3], ext), T_key[:3, :3])
-            Q = B[:3, :3].T @ box.rotation  # the relabelling, applied in the camera frame too
-            T_cb = T_cb.copy()
-            T_cb[:3, :3] = T_cb[:3, :3] @ Q
-            self.shapes[tr.key] = Shape(f, T_cb, np.asarray(box.extent, dtype=np.float64), invert_pose(T_key) @ box.pose)
+            Q = B[:3, :3].T @ box.rotation  # the relabelling (a signed permutation), applied to o too
+            T_ib = T_ib.copy()
+            T_ib[:3, :3] = T_ib[:3, :3] @ Q
+            B[:3, :3] = box.rotation
+            self.shapes[tr.key] = Shape(f, T_ib, np.asarray(box.extent, dtype=np.float64), invert_pose(T_key) @ B)
             done.append(j)
         return done
 
+    def input_mean(self, key: int) -> np.ndarray | None:
+        """The information-weighted mean of a static key's measurements in the
+        input world, ``mean_t X̂_t Z_t`` (translation: weights ``w / sigma_t^2``;
+        rotation: chordal L2 mean with ``w / sigma_r^2``); ``None`` if it has none."""
+        acc = self.input_sums.get(key)
+        if acc is None or acc[0] <= 0 or acc[2] <= 0:
+            return None
+        from egograph.backend.summary import project_to_so3
+
+        T = np.eye(4)
+        T[:3, 3] = acc[1] / acc[0]
+        T[:3, :3] = project_to_so3(acc[3])
+        return T
+
     def shaped(self, key: int, T_key: np.ndarray, extent: np.ndarray, covariance: np.ndarray | None = None,
-               camera_pose: Callable[[int], np.ndarray] | None = None,
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+               cameras_refined: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(T_world_box, extent, covariance)`` of graph key ``key`` at the
         estimate ``T_key``.
 
-        * static landmark with a shape, given ``camera_pose``: the tracker's
-          box re-lifted with the camera's estimate at the frame it was taken,
-          ``X(t) X̂_t^-1 o`` (trusted cameras: ``o`` itself);
-        * other keys with a shape (moving nodes, or no ``camera_pose``): the
-          box rigidly attached to the key, ``T_key ∘ offset``;
+        * static landmark with a shape: the tracker's box ``o``; where cameras
+          are variables (``cameras_refined``), moved by the landmark's
+          correction, ``T_key L̃^-1 o`` with ``L̃`` the key's measurements
+          averaged in the input world (:meth:`input_mean`): the graph's
+          correction of the frames that saw it, weighted like its points;
+        * a moving node with a shape: the box rigidly attached to the node,
+          ``T_key ∘ offset``;
         * no shape: ``(T_key, extent, covariance)`` unchanged.
 
         The 6x6 covariance (rotation, translation) is carried into the box
@@ -282,16 +305,21 @@ class ObjectLayer:
         sh = self.shapes.get(key)
         if sh is None:
             return T_key, extent, covariance
-        if camera_pose is not None and self.keys.decode(key)[0] == "landmark":
-            B = np.asarray(camera_pose(sh.frame), dtype=np.float64) @ sh.T_camera_box
-            off = invert_pose(np.asarray(T_key, dtype=np.float64)) @ B
+        T_key = np.asarray(T_key, dtype=np.float64)
+        if self.keys.decode(key)[0] == "landmark":
+            B = sh.T_input_box
+            if cameras_refined:
+                L_in = self.input_mean(key)
+                if L_in is not None:
+                    B = T_key @ invert_pose(L_in) @ B
+            off = invert_pose(T_key) @ B
         else:
             off = sh.offset
-            B = np.asarray(T_key, dtype=np.float64) @ off
+            B = T_key @ off
         if covariance is not None:
             A = gtsam.Pose3(invert_pose(off)).AdjointMap()
             covariance = A @ np.asarray(covariance) @ A.T
-        return B, sh.extent.copy(), covariance
+        return B.copy(), sh.extent.copy(), covariance
 
     # ------------------------------------------------------------- queries
     def alive_tracks(self) -> list[int]:
@@ -322,20 +350,35 @@ class ObjectLayer:
         """The tracker's box of every track observed in this frame (its
         ``TrackState.box``, BOX_PCA of the accumulated points: a tracker
         adopts the back end's estimate only until the track's points next
-        change), in the frame of the input camera ``X̂_t``. ``ids``: the
-        tracks observed or fused this frame."""
+        change), in the tracker's world (that of the input camera ``X̂_t``).
+        ``ids``: the tracks observed or fused this frame."""
         states = [s for s in (result.tracks or ()) if s.visible and s.track_id in ids and s.track_id in self.tracks
                   and self.tracks[s.track_id].merged_into is None]
         if not states:
             return
-        T_cw = invert_pose(np.asarray(result.T_world_camera, dtype=np.float64))
+        T_in = np.asarray(result.T_world_camera, dtype=np.float64)
         poses = np.stack([s.box.pose for s in states])
         ext = np.stack([np.asarray(s.box.extent, dtype=np.float64) for s in states])
         ok = np.isfinite(poses).all(axis=(1, 2)) & np.isfinite(ext).all(axis=1) & (ext > 0).all(axis=1)
-        T_cb = np.einsum("ij,njk->nik", T_cw, poses)
-        for s, T, e, good in zip(states, T_cb, ext, ok):
+        for s, T, e, good in zip(states, poses, ext, ok):
             if good:
-                self.tracks[s.track_id].pending_shape = (t, T, e)
+                self.tracks[s.track_id].pending_shape = (t, T, e, T_in)
+
+    def _add_input_measurement(self, key: int, obs: Observation, T_in: np.ndarray) -> None:
+        """Accumulate ``X̂_t Z`` of a static observation into the key's input-world mean."""
+        T = T_in @ np.asarray(obs.T_camera_object, dtype=np.float64)
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            wt = np.float64(obs.weight) / np.float64(obs.sigma_t) ** 2
+            wr = np.float64(obs.weight) / np.float64(obs.sigma_r) ** 2
+        if not (np.isfinite(wt) and np.isfinite(wr) and np.isfinite(T).all()):
+            return
+        acc = self.input_sums.get(key)
+        if acc is None:
+            acc = self.input_sums[key] = [0.0, np.zeros(3), 0.0, np.zeros((3, 3))]
+        acc[0] += wt
+        acc[1] += wt * T[:3, 3]
+        acc[2] += wr
+        acc[3] += wr * T[:3, :3]
 
     def _merged_away(self, obs: Observation) -> str | None:
         tr = self.tracks.get(int(obs.track_id))
@@ -473,6 +516,13 @@ class ObjectLayer:
         # extents: the removed track's, relabelled into the kept frame
         tk.extent_sum += np.abs(D[:3, :3]) @ tr.extent_sum
         tk.extent_w += tr.extent_w
+        acc = self.input_sums.get(tr.key)
+        if acc is not None and not tk.moving:  # the removed landmark's measurements, in the kept labels
+            k_acc = self.input_sums.setdefault(tk.key, [0.0, np.zeros(3), 0.0, np.zeros((3, 3))])
+            k_acc[0] += acc[0]
+            k_acc[1] = k_acc[1] + acc[1]
+            k_acc[2] += acc[2]
+            k_acc[3] = k_acc[3] + acc[3] @ D[:3, :3].T
         tk.n_graph += tr.n_graph
         tk.first_frame = min(tk.first_frame, tr.first_frame)
         tr.merged_into = kept

@@ -199,7 +199,7 @@ class OfflineEstimator:
             log.error("offline batch: GTSAM fault, keeping the online estimates: %s", msg)
             self.live.faults.solver.append((-1, msg))
             live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None,
-                                                    camera_pose=live_final.cameras.__getitem__)
+                                                    refined=not isinstance(self.live, OnlineEstimator))
             return live_final
         alias = merge_aliases(layer)
         marg = None
@@ -224,6 +224,8 @@ class OfflineEstimator:
                     cameras[t] = result.atPose3(X).matrix()
         objects = {}
         covs: dict[int, np.ndarray | None] = {}
+        # the batch's world is the input's only with trusted, unrefined cameras
+        refined = opt_cams or not isinstance(self.live, OnlineEstimator)
         for j in layer.alive_tracks():
             tr = layer.tracks[j]
             k = alias.get(tr.key, (tr.key, None))[0]
@@ -236,12 +238,12 @@ class OfflineEstimator:
                 except RuntimeError:
                     cov = None
             covs[k] = cov
-            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras.__getitem__)
+            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras_refined=refined)
             objects[j] = ObjectEstimate(j, T, ext, cov, tr.moving)
-        per_frame = self._per_frame(poses, covs, alias, cameras.__getitem__)
+        per_frame = self._per_frame(poses, covs, alias, refined)
         return FinalEstimate(objects=objects, cameras=cameras, per_frame=per_frame, stats=self.stats())
 
-    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, camera_pose=None) -> PerFrameEstimates:
+    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, refined: bool = False) -> PerFrameEstimates:
         layer = self.live.layer
         alias = alias or {}
         covs = covs or {}
@@ -257,7 +259,7 @@ class OfflineEstimator:
                     continue
                 frames.append(f)
                 kk = alias.get(k, (k, None))[0]
-                T, e, c = layer.shaped(k, poses[k], ext, covs.get(kk) if not mv else None, camera_pose)
+                T, e, c = layer.shaped(k, poses[k], ext, covs.get(kk) if not mv else None, refined)
                 ests.append(ObjectEstimate(j, T, e, c, mv))
             if not frames:
                 continue

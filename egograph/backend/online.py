@@ -159,7 +159,7 @@ class OnlineEstimator:
         self.layer.resolve_shapes(self.camera_pose)
         for j, cov in covs.items():
             tr = self.layer.tracks[j]
-            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self.camera_pose)
+            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov)
             est = ObjectEstimate(j, T, ext, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
@@ -194,7 +194,7 @@ class OnlineEstimator:
             T = values.atPose3(tr.key).matrix()
             poses[tr.key] = T
             cov = self._marginal(tr.key) if self.cfg.backend.covariances else None
-            objects[j] = ObjectEstimate(j, *self.layer.shaped(tr.key, T, tr.extent, cov, self.camera_pose), tr.moving)
+            objects[j] = ObjectEstimate(j, *self.layer.shaped(tr.key, T, tr.extent, cov), tr.moving)
         self.layer.set_poses(poses)
         self.estimates = dict(objects)
         return FinalEstimate(objects=objects, cameras=self.cams.array(), per_frame=None, stats=self.stats())

@@ -69,6 +69,7 @@ class OnlineSlamEstimator:
         self.counts: dict[str, int] = {}
         self.last_frame: int | None = None
         self.marginalised = 0
+        self._cam_cache: dict[int, np.ndarray] = {}
 
     def _new_smoother(self):
         p = isam2_params(self.cfg)
@@ -78,6 +79,7 @@ class OnlineSlamEstimator:
     # -------------------------------------------------------------- frames
     def update(self, result: FrameResult) -> dict[int, ObjectEstimate]:
         t = int(result.frame_index)
+        self._cam_cache: dict[int, np.ndarray] = {}
         T_in, ok = self.inputs.add_input(t, result.T_world_camera)
         if not ok:
             result = _with_pose(result, T_in)
@@ -230,7 +232,7 @@ class OnlineSlamEstimator:
         self.layer.resolve_shapes(self.camera_pose)
         for j, cov in covs.items():
             tr = self.layer.tracks[j]
-            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self.camera_pose)
+            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras_refined=True)
             est = ObjectEstimate(j, T, ext, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
@@ -265,10 +267,24 @@ class OnlineSlamEstimator:
         return np.diag(1.0 / np.asarray(inf))
 
     def camera_pose(self, frame_index: int) -> np.ndarray:
-        return self.cams[frame_index].copy()
+        """The refined pose of frame ``frame_index``: the window's current
+        (smoothed) estimate while X(t) is in the window, else the estimate it
+        had when it left. Cached until the next :meth:`update`."""
+        T = self._cam_cache.get(frame_index)
+        if T is None:
+            T = self.cams[frame_index]
+            X = self.keys.camera(frame_index)
+            if X in self.ts:
+                try:
+                    T = self.smoother.calculateEstimatePose3(X).matrix()
+                except RuntimeError:
+                    pass
+            self._cam_cache[frame_index] = T
+        return T.copy()
 
     # ----------------------------------------------------------------- end
     def finalize(self) -> FinalEstimate:
+        self._cam_cache = {}
         values = self.smoother.calculateEstimate()
         for k in values.keys():
             kind, a, _ = self.keys.decode(k)
@@ -289,7 +305,8 @@ class OnlineSlamEstimator:
                 T, cov = self.frozen[tr.key]
             else:
                 T, cov = self.layer.poses[tr.key], self._cov.get(tr.key)
-            objects[j] = ObjectEstimate(j, *self.layer.shaped(tr.key, T, tr.extent, cov, self.camera_pose), tr.moving)
+            B, ext, cov_b = self.layer.shaped(tr.key, T, tr.extent, cov, cameras_refined=True)
+            objects[j] = ObjectEstimate(j, B, ext, cov_b, tr.moving)
             self.layer.poses[tr.key] = T
         self.estimates = dict(objects)
         return FinalEstimate(objects=objects, cameras=self.cams.array(), per_frame=None, stats=self.stats())
