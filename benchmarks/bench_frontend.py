@@ -13,6 +13,9 @@ shared machine wall-clock time mostly measures the other processes).
 Targets on the 2-core reference machine: >= 15 frames/s without the learned
 embedder, >= 8 with it. ``--profile`` prints a pyinstrument profile of each run.
 
+``--embed-quality histhog:64,mobilenetv2:112,mobilenetv2:64`` prints how well
+each embedder (and crop size) re-identifies objects across frames.
+
 ``--motion-pr`` instead prints motion-detection recall / precision against GT
 (:func:`egograph.frontend.motion_eval.motion_pr`) for both motion windows,
 with wall and CPU ms per frame and why each missed moving (object, frame)
@@ -113,7 +116,8 @@ def motion_figures(seq_path: Path, tracker: str, extra: dict | None = None) -> N
         n = len(seq)
         print(f"{mode:<9} {motion_pr(pred, gt.frames).describe()}  "
               f"[{1e3 * wall / n:.1f} ms/frame wall, {1e3 * cpu / n:.1f} ms/frame CPU, decoding included]")
-        why = {"no detection (mask filtered)": 0, "no pixel within 1 m": 0, "no tracked point": 0, "m or |d| below tau": 0}
+        why = dict.fromkeys(["no detection (mask filtered)", "no pixel within 1 m", "no tracked point",
+                             "m or |d| below tau"], 0)
         for key, g in flags.items():
             if g and not pred.get(key, False):
                 if key not in score:
@@ -125,6 +129,46 @@ def motion_figures(seq_path: Path, tracker: str, extra: dict | None = None) -> N
                 else:
                     why["m or |d| below tau"] += 1
         print(f"{'':<9} misses: " + ", ".join(f"{k} {v}" for k, v in why.items()))
+
+
+def embed_quality(seq_path: Path, embedders: list[tuple[str, int]], step: int = 4, min_gap: int = 8) -> None:
+    """Re-identification quality of each ``(embedder, crop size)``: the GT
+    masks of every ``step``-th frame are embedded; for each embedding, is its
+    most similar embedding from frames at least ``min_gap`` apart the same
+    object (top-1), and the AUC of same-object vs other-object cosine
+    similarities over those pairs; plus the CPU ms per frame of embedding."""
+    from egograph.config import AppearanceConfig, load_config
+    from egograph.frontend.appearance import make_embedder
+    from egograph.frontend.masks import filter_masks
+    from egograph.io.sequence import open_sequence
+
+    seq = open_sequence(seq_path)
+    cfg = load_config(None, {})
+    frames = [seq.frame(i) for i in range(0, len(seq), step)]
+    masks = [filter_masks(f.mask, f.depth, cfg.mask_filter, f.hand_mask, f.index, None) for f in frames]
+    for name, size in embedders:
+        emb = make_embedder(AppearanceConfig(embedder=name, crop_size=size))
+        emb.embed(frames[0].rgb, np.array([[0, 0, 32, 32]]))  # warm-up
+        Q, ids, ts = [], [], []
+        c0 = time.process_time()
+        for f, m in zip(frames, masks):
+            if len(m):
+                Q.append(emb.embed(f.rgb, m.bbox_2d, [m.labels[y0:y1, x0:x1] == k + 1 for k, (x0, y0, x1, y1)
+                                                      in enumerate(m.bbox_2d)]))
+                ids.append(m.ids)
+                ts.append(np.full(len(m.ids), f.index))
+        cpu = 1e3 * (time.process_time() - c0) / len(frames)
+        Q, ids, ts = np.concatenate(Q), np.concatenate(ids), np.concatenate(ts)
+        S = Q @ Q.T
+        other = np.abs(ts[:, None] - ts[None, :]) >= min_gap
+        same = ids[:, None] == ids[None, :]
+        has = (same & other).any(axis=1)
+        top1 = ids[np.argmax(np.where(other, S, -np.inf), axis=1)] == ids
+        pos, neg = S[same & other], S[~same & other]
+        r = np.argsort(np.argsort(np.concatenate([pos, neg]))) + 1.0
+        auc = (r[: len(pos)].sum() - len(pos) * (len(pos) + 1) / 2) / (len(pos) * len(neg))
+        print(f"{name:<12} crop {size:>4}: re-id top-1 {100 * top1[has].mean():5.1f}%  same/other AUC {auc:.3f}  "
+              f"{cpu:6.1f} CPU ms/frame ({len(Q) / len(frames):.1f} crops/frame)")
 
 
 def main() -> None:
@@ -142,6 +186,8 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="config override, e.g. --set appearance.crop_size=64 (repeatable)")
     ap.add_argument("--regenerate", action="store_true", help="regenerate the cached synthetic sequence")
+    ap.add_argument("--embed-quality", default="", metavar="NAME:SIZE,...",
+                    help="print re-identification quality instead, e.g. histhog:64,mobilenetv2:112,mobilenetv2:64")
     args = ap.parse_args()
     extra = _overrides(args.set)
 
@@ -157,11 +203,17 @@ def main() -> None:
             t = time.perf_counter()
             generate(args.preset, 0, seq, frames=args.frames, size=(args.size, args.size), progress=False)
             print(f"generated {seq} in {time.perf_counter() - t:.1f} s")
+    if args.embed_quality:
+        print(f"sequence {seq}: GT masks of every 4th frame, matches across frames >= 8 apart")
+        embed_quality(seq, [(e.split(":")[0], int(e.split(":")[1]) if ":" in e else 64)
+                            for e in args.embed_quality.split(",")])
+        return
     if args.motion_pr:
         print(f"sequence {seq}, tracker {args.tracker}, overrides {extra or 'none'}")
         motion_figures(seq, args.tracker, extra)
         return
-    print(f"sequence {seq}, {args.frames} frames, tracker {args.tracker}, mode {args.mode}, overrides {extra or 'none'}")
+    print(f"sequence {seq}, {args.frames} frames, tracker {args.tracker}, mode {args.mode}, "
+          f"overrides {extra or 'none'}")
     import os
 
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs (wall-clock figures assume an idle machine; "
@@ -172,7 +224,8 @@ def main() -> None:
         r = run(seq, emb, args.tracker, args.mode, args.frames, args.profile, extra)
         print(f"{emb:<12} {'wall':<4} {r['mask_filter']:>9.1f}ms {r['lifting']:>6.1f}ms {r['motion']:>6.1f}ms "
               f"{r['appearance']:>8.1f}ms {r['fps']:>6.1f} {1e3 / r['fps']:>9.1f} {r['detections_per_frame']:>10.1f}")
-        print(f"{'':<12} {'cpu':<4} {r['cpu_mask_filter']:>9.1f}ms {r['cpu_lifting']:>6.1f}ms {r['cpu_motion']:>6.1f}ms "
+        print(f"{'':<12} {'cpu':<4} {r['cpu_mask_filter']:>9.1f}ms {r['cpu_lifting']:>6.1f}ms "
+              f"{r['cpu_motion']:>6.1f}ms "
               f"{r['cpu_appearance']:>8.1f}ms {1e3 / r['cpu_ms']:>6.1f} {r['cpu_ms']:>9.1f}   (fps = 1000 / CPU ms)")
 
 

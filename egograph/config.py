@@ -64,7 +64,7 @@ class MotionConfig:
     near_rule: str = "window"  # stepwise/points: the 1 m rule at the scored frame ("reference") or any frame ("window")
     depth_sampling: str = "bilinear"  # depth at tracked points: "bilinear" (valid 2x2 neighbours) | "nearest"
     lk_min_eig_threshold: float = 0.003  # LK drops points whose gradient matrix is weaker (OpenCV minEigThreshold)
-    lk_zero_motion: str = "failed"  # LK from zero motion too: "failed" (points lost from the static guess) | "compete" | "off"
+    lk_zero_motion: str = "failed"  # LK from zero motion too: for points lost from the static guess | "compete" | "off"
     seed_subgrid: int = 1  # a free grid cell is seeded at the first valid point of an s x s sub-grid (1 = centre only)
     fill_missing: str = "interpolate"  # displacements without points: "interpolate" in time | "mean" of the others
     require_same_mask: bool = False  # stepwise/points: a point counts only on its mask at the scored frame
@@ -74,7 +74,7 @@ class MotionConfig:
 class AppearanceConfig:
     embedder: str = "mobilenetv2"  # "mobilenetv2" (learned, onnxruntime) or "histhog" (light fallback)
     onnx_cache: str = "~/.cache/egograph/mobilenetv2.onnx"
-    crop_size: int = 64  # square crop side (px); 64 costs a quarter of 112 (benchmarks/bench_frontend.py --embed-quality)
+    crop_size: int = 64  # square crop side (px); 64 costs a quarter of 112 (bench_frontend.py --embed-quality)
     alpha: float = 0.9  # q = alpha q_old + (1 - alpha) q_new
     threads: int = 1  # onnxruntime intra-op threads (0 = one per core; 1 is fastest on a shared 2-core machine)
 

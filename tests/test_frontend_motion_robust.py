@@ -115,9 +115,9 @@ def test_require_same_mask_drops_positions_on_other_masks():
         md._recs.append(recs[-1])
     # relabel the card as mask 3 in the last frame: its points left the mask they had at frame 0
     recs[2].own = np.where(recs[2].own == 2, 3, recs[2].own)
-    P, Z, owner = md._trajectories(recs, 0)
+    P, Z, _, owner = md._trajectories(recs, 0)
     md.cfg = MotionConfig(mode="lookahead", grid_size=20, lk_max_level=2, require_same_mask=False)
-    P_all, _, _ = md._trajectories(recs, 0)
+    P_all, _, _, _ = md._trajectories(recs, 0)
     on_card = owner == 2
     assert on_card.sum() > 5
     assert np.isfinite(P_all[2, on_card]).all() and np.isfinite(P[1, on_card]).all()
@@ -199,3 +199,28 @@ def test_missing_displacements_interpolated_in_time():
     has = np.array([[True], [False], [False], [True]])
     np.testing.assert_allclose(_window_motion(ms, has, 4, "interpolate"), [0.01 + 0.02 + 0.03 + 0.04])
     np.testing.assert_allclose(_window_motion(ms, has, 4, "mean"), [4 * 0.025])
+
+
+def test_cached_per_step_displacements_equal_the_dense_computation():
+    # the detector caches each chain's displacement at push time; scoring from the cache must equal
+    # mask_motion_scores_per_step on the window's dense trajectories
+    cfg = MotionConfig(mode="lookahead", grid_size=30, lk_max_level=2, aggregate="per_step")
+    md = MotionDetector(cfg, INTR)
+    planes = [Plane(1, 0.9, -1.0, 1.0, -1.0, 1.0, texture(1)),
+              Plane(2, 0.6, -0.15, 0.15, -0.12, 0.12, texture(2), velocity=(0.015, 0.004))]
+    for t in range(13):
+        res = md.push(render(planes, np.array([0.004, -0.002, 0.003]) * t, t))
+        if not res:
+            continue
+        (frame, cached), = res
+        P, Z, O = md._window_trajectories(list(md._recs))
+        dense = mask_motion_scores_per_step(P, O, cfg.window, cfg.tau_m, cfg.tau_d, Z < cfg.max_point_depth_m,
+                                            cfg.min_valid_steps, cfg.max_step_m, cfg.min_points_per_mask,
+                                            cfg.fill_missing)
+        assert set(cached) == set(dense) == {1, 2}
+        for k in dense:
+            assert np.isclose(cached[k].m, dense[k].m) and np.isclose(cached[k].d_norm, dense[k].d_norm)
+            assert cached[k].num_points == dense[k].num_points and cached[k].moving == dense[k].moving
+        # the card moves sqrt(0.015^2 + 0.004^2) m per frame over 10 steps
+        assert cached[2].moving and abs(cached[2].m - 10 * np.hypot(0.015, 0.004)) < 0.015
+        assert not cached[1].moving

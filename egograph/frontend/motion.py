@@ -7,10 +7,14 @@ motion cancels and only object motion remains. Per point (Eq. 1)::
 
     m_{n,t} = sum_i ||Delta p_{n,t,i}||,   d_{n,t} = mean_i Delta p_{n,t,i} / ||Delta p_{n,t,i}||
 
-and per mask M_j (Eq. 2) the means of m and d over the points in the mask at
-the scored frame. The mask is moving iff ``m >= tau_m`` and ``|d| >= tau_d``.
-Only points within ``max_point_depth_m`` (1 m) of the camera at the scored
-frame count.
+and per mask M_j (Eq. 2) the means of m and d over the points in the mask.
+The mask is moving iff ``m >= tau_m`` and ``|d| >= tau_d``. Only points within
+``max_point_depth_m`` (1 m) of the camera count. Which points belong to a mask,
+and when (``motion.aggregate``): ``per_step`` (default) takes each displacement
+from the points on the mask at both of its ends
+(:func:`mask_motion_scores_per_step`), ``stepwise`` the points on the mask at
+the scored frame (:func:`mask_motion_scores_stepwise`), ``points`` Eq. 1 per
+point then Eq. 2 (:func:`point_motion_scores`, :func:`mask_motion_scores`).
 
 Two windows (``motion.mode``):
 
@@ -276,25 +280,50 @@ def mask_motion_scores_per_step(
     if near is not None:
         nr = np.asarray(near, bool)
         ok &= nr[:-1] | nr[1:]
-    ok &= (ok.sum(axis=0) >= max(int(min_valid_steps), 1))[None, :]
-    if not ok.any():
-        return {}
     si, ki = np.nonzero(ok)
-    ids, inv = np.unique(own[si, ki], return_inverse=True)
-    M, S = len(ids), norm.shape[0]
-    cell = si * M + inv
+    return _per_step_scores(si, ki, own[si, ki], norm[si, ki], unit[si, ki], norm.shape[0], steps, tau_m, tau_d,
+                            min_valid_steps, min_points, fill)
+
+
+def _per_step_scores(
+    step: np.ndarray,
+    point: np.ndarray,
+    mask: np.ndarray,
+    length: np.ndarray,
+    unit: np.ndarray,
+    S: int,
+    steps: int,
+    tau_m: float,
+    tau_d: float,
+    min_valid_steps: int = 1,
+    min_points: int = 1,
+    fill: str = "mean",
+) -> dict[int, MotionScore]:
+    """The core of :func:`mask_motion_scores_per_step` on its valid
+    displacements only, one entry each: displacement index ``step`` (E,)
+    in ``0..S-1``, point key ``point`` (E,) (any integers), mask id ``mask``
+    (E,), length (E,) and unit vector (E, 3)."""
+    if len(step) == 0:
+        return {}
+    _, pinv, pcount = np.unique(point, return_inverse=True, return_counts=True)
+    keep = pcount[pinv] >= max(int(min_valid_steps), 1)
+    if not keep.any():
+        return {}
+    step, pinv, mask, length, unit = step[keep], pinv[keep], mask[keep], length[keep], unit[keep]
+    ids, inv = np.unique(mask, return_inverse=True)
+    M = len(ids)
+    cell = step * M + inv
     n = np.bincount(cell, minlength=S * M).reshape(S, M).astype(np.float64)
-    sm = np.bincount(cell, weights=norm[si, ki], minlength=S * M).reshape(S, M)
-    u = unit[si, ki]
-    su = np.stack([np.bincount(cell, weights=u[:, c], minlength=S * M) for c in range(3)], axis=-1).reshape(S, M, 3)
+    sm = np.bincount(cell, weights=length, minlength=S * M).reshape(S, M)
+    su = np.stack([np.bincount(cell, weights=unit[:, c], minlength=S * M) for c in range(3)], axis=-1).reshape(S, M, 3)
     has = n > 0
     n_steps = np.maximum(has.sum(axis=0), 1)
     mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
     mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
     m = _window_motion(mean_step, has, steps, fill)
     dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
-    pair = np.unique(inv * P.shape[1] + ki)  # distinct (mask, point)
-    npts = np.bincount(pair // P.shape[1], minlength=M)
+    pair = np.unique(inv * (int(pinv.max()) + 1) + pinv)  # distinct (mask, point)
+    npts = np.bincount(pair // (int(pinv.max()) + 1), minlength=M)
     moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
     return {
         int(i): MotionScore(float(a), float(b), int(c), bool(f)) for i, a, b, c, f in zip(ids, m, dn, npts, moving)
@@ -351,6 +380,10 @@ class _Rec:
     P: np.ndarray  # (K, 3) world positions, NaN when no valid depth
     z: np.ndarray  # (K,) depth of each point in this frame, NaN when invalid
     own: np.ndarray  # (K,) mask id under each point in this frame (0 = none)
+    # incremental mode: each chain's displacement from the previous frame, for aggregate = "per_step"
+    step_ok: np.ndarray | None = None  # (K,) valid: tracked in both frames, on the same mask, near at one end
+    step_len: np.ndarray | None = None  # (K,) metres
+    step_unit: np.ndarray | None = None  # (K, 3)
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -522,12 +555,35 @@ class MotionDetector:
         rec.ids = np.concatenate([ids, new_ids])
         rec.xy = np.concatenate([xy, seeds]).astype(np.float32)
         rec.z, rec.P, rec.own = self._sample(rec, rec.xy)
+        if self.cfg.aggregate == "per_step" and self._recs:
+            self._step_from(self._recs[-1], rec)
 
-    def _trajectories(self, recs: list[_Rec], ref: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _step_from(self, prev: _Rec, rec: _Rec) -> None:
+        """Each chain's displacement from ``prev`` to ``rec`` (computed once,
+        reused by the ``Dt`` windows that contain it): valid as in
+        :func:`mask_motion_scores_per_step`."""
+        K = len(rec.ids)
+        rec.step_ok, rec.step_len, rec.step_unit = np.zeros(K, bool), np.zeros(K), np.zeros((K, 3))
+        if K == 0 or len(prev.ids) == 0:
+            return
+        pos = np.clip(np.searchsorted(prev.ids, rec.ids), 0, len(prev.ids) - 1)
+        hit = prev.ids[pos] == rec.ids
+        dp = rec.P - prev.P[pos]
+        length = np.linalg.norm(dp, axis=1)
+        lim = self.cfg.max_point_depth_m
+        with np.errstate(invalid="ignore"):
+            ok = (hit & np.isfinite(length) & (length <= self.cfg.max_step_m) & (rec.own != 0)
+                  & (prev.own[pos] == rec.own) & ((rec.z < lim) | (prev.z[pos] < lim)))
+        rec.step_ok, rec.step_len = ok, np.where(ok, length, 0.0)
+        rec.step_unit = np.where(ok[:, None], dp, 0.0) / np.where(length > 0, length, 1.0)[:, None]
+
+    def _trajectories(
+        self, recs: list[_Rec], ref: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """World trajectories (L, K, 3) of the points of ``recs[ref]``, their
-        depths (L, K) in every frame (NaN where lost or invalid) and their
-        owning mask (K,) at the reference frame. With ``require_same_mask``
-        a point has no position in the frames where it is not on the mask
+        depths (L, K) and mask ids (L, K) in every frame (NaN / 0 where lost
+        or invalid) and their owning mask (K,) at the reference frame. With
+        ``require_same_mask`` a point has no position in the frames where it is not on the mask
         it belongs to at the reference frame (it slipped onto another
         object or the background: not the motion of its mask)."""
         r = recs[ref]
@@ -563,7 +619,7 @@ class MotionDetector:
             off = O != np.asarray(owner, np.int64)[None, :]
             P[off] = np.nan
             Z[off] = np.nan
-        return P, Z, owner
+        return P, Z, O, owner
 
     def _window_trajectories(self, recs: list[_Rec]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Incremental mode: world positions (L, K, 3), depths (L, K) and
@@ -592,15 +648,26 @@ class MotionDetector:
     def _score(self, recs: list[_Rec], ref: int) -> tuple[Frame, dict[int, MotionScore]]:
         cfg = self.cfg
         if cfg.aggregate == "per_step" and self.incremental:
-            P, Z, O = self._window_trajectories(recs)
+            # every chain of the window, from the displacements cached at push time
+            parts = [(np.full(int(r.step_ok.sum()), s), r.ids[r.step_ok], r.own[r.step_ok], r.step_len[r.step_ok],
+                      r.step_unit[r.step_ok]) for s, r in enumerate(recs[1:]) if r.step_ok is not None]
+            if not parts:
+                return recs[ref].frame, {}
+            step, point, mask, length, unit = (np.concatenate(c) for c in zip(*parts))
+            scores = _per_step_scores(step, point, mask.astype(np.int64), length, unit, len(recs) - 1, cfg.window,
+                                      cfg.tau_m, cfg.tau_d, cfg.min_valid_steps, cfg.min_points_per_mask,
+                                      cfg.fill_missing)
+            return recs[ref].frame, scores
+        if cfg.aggregate == "per_step":  # window tracker: the scored frame's grid
+            P, Z, O, _ = self._trajectories(recs, ref)
             with np.errstate(invalid="ignore"):
                 near = Z < cfg.max_point_depth_m
             scores = mask_motion_scores_per_step(P, O, cfg.window, cfg.tau_m, cfg.tau_d, near, cfg.min_valid_steps,
                                                  cfg.max_step_m, cfg.min_points_per_mask, cfg.fill_missing)
             return recs[ref].frame, scores
-        P, Z, owner = self._trajectories(recs, ref)
+        P, Z, _, owner = self._trajectories(recs, ref)
         owner = np.where(self._near(Z, ref), owner, 0)
-        if cfg.aggregate in ("stepwise", "per_step"):  # per_step with a window tracker: its points only
+        if cfg.aggregate == "stepwise":
             scores = mask_motion_scores_stepwise(P, owner, cfg.window, cfg.tau_m, cfg.tau_d, cfg.min_valid_steps,
                                                  cfg.max_step_m, cfg.min_points_per_mask, cfg.fill_missing)
         else:
