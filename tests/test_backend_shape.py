@@ -84,22 +84,29 @@ def test_tracker_box_relabelled_to_the_landmark_axes():
     np.testing.assert_allclose(e.extent, FULL_EXTENT, atol=1e-12)
 
 
-def test_landmark_box_follows_the_graphs_correction():
-    """Cameras refined: ``T_key L̃^-1 o``, L̃ the key's measurements averaged in
-    the input world. One observation, so L̃ = X̂ Z; a graph estimate 10 cm in
-    +x of it moves the box 10 cm in +x. Trusted cameras: o whatever the key."""
+def test_landmark_box_follows_the_mean_camera_correction():
+    """Cameras refined: the box centre moves by the information-weighted mean
+    of the corrections C_t = X(t) X̂_t^-1 of the frames that saw it. Two
+    observations with equal sigmas, corrected by +0.1 m and +0.3 m in x: the
+    box moves 0.2 m in x, its rotation and extent stay the tracker's. Without
+    a correction (trusted cameras): o whatever the key's estimate."""
     layer = ObjectLayer(Config().backend, object_symbol="l", motion_symbol="o", camera_key=None)
-    r = partial_view_results(n=1)[0]
-    up = layer.add_frame(r, None, None)
-    (key,) = up.new_keys
-    layer.resolve_shapes(lambda f: r.T_world_camera)
-    L_in = r.T_world_camera @ r.observations[0].T_camera_object
-    np.testing.assert_allclose(layer.input_mean(key), L_in, atol=1e-12)
-    C = make_pose(Rotation.from_euler("z", 0.05).as_matrix(), np.array([0.1, 0.0, 0.0]))
-    T, ext, _ = layer.shaped(key, C @ L_in, FULL_EXTENT, None, cameras_refined=True)
-    np.testing.assert_allclose(T, C @ T_WO, atol=1e-12)
+    results = partial_view_results(n=2)
+    for r in results:
+        layer.add_frame(r, None, None)
+    key = layer.current_key(3)
+    layer.resolve_shapes(lambda f: results[f].T_world_camera)
+    assert list(layer.obs_frames[key][0]) == [0, 1]
+    corr = {0: make_pose(np.eye(3), np.array([0.1, 0.0, 0.0])), 1: make_pose(np.eye(3), np.array([0.3, 0.0, 0.0]))}
+    T, ext, _ = layer.shaped(key, layer.poses[key], FULL_EXTENT, None, lambda fr: np.stack([corr[int(f)] for f in fr]))
+    np.testing.assert_allclose(T[:3, 3], T_WO[:3, 3] + [0.2, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3], T_WO[:3, :3], atol=1e-12)
     np.testing.assert_allclose(ext, FULL_EXTENT, atol=1e-12)
-    T2, _, _ = layer.shaped(key, C @ L_in, FULL_EXTENT, None, cameras_refined=False)
+    # a rotation correction about the world origin moves the centre c to R c
+    Rz = make_pose(Rotation.from_euler("z", 0.1).as_matrix(), np.zeros(3))
+    T, _, _ = layer.shaped(key, layer.poses[key], FULL_EXTENT, None, lambda fr: np.stack([Rz] * len(fr)))
+    np.testing.assert_allclose(T[:3, 3], Rz[:3, :3] @ T_WO[:3, 3], atol=1e-12)
+    T2, _, _ = layer.shaped(key, make_pose(np.eye(3), np.ones(3)) @ layer.poses[key], FULL_EXTENT)
     np.testing.assert_allclose(T2, T_WO, atol=1e-12)
 
 

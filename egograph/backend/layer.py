@@ -46,6 +46,7 @@ with the weighted mean of the observed extents.
 from __future__ import annotations
 
 import logging
+from array import array
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -159,10 +160,9 @@ class ObjectLayer:
         self.dropped: list[tuple[int, int, str]] = []
         self.n_observations = 0
         self.shapes: dict[int, Shape] = {}  # graph key -> the tracker's box (resolve_shapes)
-        # per static key, the information-weighted mean of its measurements in the INPUT world
-        # (X̂_t Z): sums of w_t, w_t t, w_r R; the key's graph estimate against it is the
-        # correction the graph applies to that landmark (camera refinement)
-        self.input_sums: dict[int, list] = {}
+        # per static key, the frames of its observations and their translation information
+        # w / sigma_t^2: where cameras are refined, its box moves with their mean correction
+        self.obs_frames: dict[int, tuple[array, array]] = {}
 
     # ------------------------------------------------------------------ API
     def add_frame(
@@ -184,7 +184,6 @@ class ObjectLayer:
                 self._drop(up, t, obs.track_id, f"camera pose invalid ({bad})")
             return up
         problems = _frame_problems(result.observations, t)
-        T_in = np.asarray(result.T_world_camera, dtype=np.float64)
         for obs, pb in zip(result.observations, problems):
             reason = pb or self._merged_away(obs)
             if reason is not None:
@@ -193,7 +192,7 @@ class ObjectLayer:
             self.n_observations += 1
             self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
             if not obs.moving:
-                self._add_input_measurement(self.tracks[int(obs.track_id)].key, obs, T_in)
+                self._add_obs_frame(self.tracks[int(obs.track_id)].key, obs, t)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
         self._take_shapes(result, t, up.observed_tracks | {k for k, _ in up.merged})
@@ -272,30 +271,18 @@ class ObjectLayer:
             done.append(j)
         return done
 
-    def input_mean(self, key: int) -> np.ndarray | None:
-        """The information-weighted mean of a static key's measurements in the
-        input world, ``mean_t X̂_t Z_t`` (translation: weights ``w / sigma_t^2``;
-        rotation: chordal L2 mean with ``w / sigma_r^2``); ``None`` if it has none."""
-        acc = self.input_sums.get(key)
-        if acc is None or acc[0] <= 0 or acc[2] <= 0:
-            return None
-        from egograph.backend.summary import project_to_so3
-
-        T = np.eye(4)
-        T[:3, 3] = acc[1] / acc[0]
-        T[:3, :3] = project_to_so3(acc[3])
-        return T
-
     def shaped(self, key: int, T_key: np.ndarray, extent: np.ndarray, covariance: np.ndarray | None = None,
-               cameras_refined: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+               correction: Callable[[np.ndarray], np.ndarray] | None = None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """``(T_world_box, extent, covariance)`` of graph key ``key`` at the
         estimate ``T_key``.
 
-        * static landmark with a shape: the tracker's box ``o``; where cameras
-          are variables (``cameras_refined``), moved by the landmark's
-          correction, ``T_key L̃^-1 o`` with ``L̃`` the key's measurements
-          averaged in the input world (:meth:`input_mean`): the graph's
-          correction of the frames that saw it, weighted like its points;
+        * static landmark with a shape: the tracker's box ``o``. Where cameras
+          are variables, ``correction(frames)`` gives ``C_t = X(t) X̂_t^-1``
+          (n, 4, 4) and the box centre c moves by the information-weighted
+          mean correction of the frames that observed it,
+          ``δ = Σ w_t (C_t c - c) / Σ w_t`` (``w_t = w / sigma_t^2``): the
+          cloud was lifted with all of those cameras, not only the last;
         * a moving node with a shape: the box rigidly attached to the node,
           ``T_key ∘ offset``;
         * no shape: ``(T_key, extent, covariance)`` unchanged.
@@ -307,11 +294,14 @@ class ObjectLayer:
             return T_key, extent, covariance
         T_key = np.asarray(T_key, dtype=np.float64)
         if self.keys.decode(key)[0] == "landmark":
-            B = sh.T_input_box
-            if cameras_refined:
-                L_in = self.input_mean(key)
-                if L_in is not None:
-                    B = T_key @ invert_pose(L_in) @ B
+            B = sh.T_input_box.copy()
+            fw = self.obs_frames.get(key)
+            if correction is not None and fw is not None and fw[0]:
+                C = np.asarray(correction(np.asarray(fw[0], dtype=np.intp)), dtype=np.float64)
+                w = np.asarray(fw[1], dtype=np.float64)
+                c = B[:3, 3]
+                moved = np.einsum("nij,j->ni", C[:, :3, :3], c) + C[:, :3, 3]
+                B[:3, 3] = c + w @ (moved - c) / w.sum()
             off = invert_pose(T_key) @ B
         else:
             off = sh.offset
@@ -319,7 +309,7 @@ class ObjectLayer:
         if covariance is not None:
             A = gtsam.Pose3(invert_pose(off)).AdjointMap()
             covariance = A @ np.asarray(covariance) @ A.T
-        return B.copy(), sh.extent.copy(), covariance
+        return B, sh.extent.copy(), covariance
 
     # ------------------------------------------------------------- queries
     def alive_tracks(self) -> list[int]:
@@ -364,21 +354,15 @@ class ObjectLayer:
             if good:
                 self.tracks[s.track_id].pending_shape = (t, T, e, T_in)
 
-    def _add_input_measurement(self, key: int, obs: Observation, T_in: np.ndarray) -> None:
-        """Accumulate ``X̂_t Z`` of a static observation into the key's input-world mean."""
-        T = T_in @ np.asarray(obs.T_camera_object, dtype=np.float64)
+    def _add_obs_frame(self, key: int, obs: Observation, t: int) -> None:
+        """Record frame ``t`` and the translation information of a static observation of ``key``."""
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
-            wt = np.float64(obs.weight) / np.float64(obs.sigma_t) ** 2
-            wr = np.float64(obs.weight) / np.float64(obs.sigma_r) ** 2
-        if not (np.isfinite(wt) and np.isfinite(wr) and np.isfinite(T).all()):
+            w = float(np.float64(obs.weight) / np.float64(obs.sigma_t) ** 2)
+        if not np.isfinite(w) or w <= 0:
             return
-        acc = self.input_sums.get(key)
-        if acc is None:
-            acc = self.input_sums[key] = [0.0, np.zeros(3), 0.0, np.zeros((3, 3))]
-        acc[0] += wt
-        acc[1] += wt * T[:3, 3]
-        acc[2] += wr
-        acc[3] += wr * T[:3, :3]
+        frames, weights = self.obs_frames.setdefault(key, (array("q"), array("d")))
+        frames.append(t)
+        weights.append(w)
 
     def _merged_away(self, obs: Observation) -> str | None:
         tr = self.tracks.get(int(obs.track_id))
@@ -516,13 +500,11 @@ class ObjectLayer:
         # extents: the removed track's, relabelled into the kept frame
         tk.extent_sum += np.abs(D[:3, :3]) @ tr.extent_sum
         tk.extent_w += tr.extent_w
-        acc = self.input_sums.get(tr.key)
-        if acc is not None and not tk.moving:  # the removed landmark's measurements, in the kept labels
-            k_acc = self.input_sums.setdefault(tk.key, [0.0, np.zeros(3), 0.0, np.zeros((3, 3))])
-            k_acc[0] += acc[0]
-            k_acc[1] = k_acc[1] + acc[1]
-            k_acc[2] += acc[2]
-            k_acc[3] = k_acc[3] + acc[3] @ D[:3, :3].T
+        fw = self.obs_frames.get(tr.key)
+        if fw is not None and not tk.moving:  # the kept landmark's points now include the removed one's
+            kf, kw = self.obs_frames.setdefault(tk.key, (array("q"), array("d")))
+            kf.extend(fw[0])
+            kw.extend(fw[1])
         tk.n_graph += tr.n_graph
         tk.first_frame = min(tk.first_frame, tr.first_frame)
         tr.merged_into = kept

@@ -198,8 +198,11 @@ class OfflineEstimator:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else "RuntimeError"
             log.error("offline batch: GTSAM fault, keeping the online estimates: %s", msg)
             self.live.faults.solver.append((-1, msg))
-            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None,
-                                                    refined=not isinstance(self.live, OnlineEstimator))
+            refined = None
+            if not isinstance(self.live, OnlineEstimator):
+                cams = live_final.cameras
+                refined = (cams @ invert_pose(np.stack(self._inputs[: len(cams)]))).__getitem__
+            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None, refined=refined)
             return live_final
         alias = merge_aliases(layer)
         marg = None
@@ -225,7 +228,10 @@ class OfflineEstimator:
         objects = {}
         covs: dict[int, np.ndarray | None] = {}
         # the batch's world is the input's only with trusted, unrefined cameras
-        refined = opt_cams or not isinstance(self.live, OnlineEstimator)
+        refined = None
+        if opt_cams or not isinstance(self.live, OnlineEstimator):
+            C_all = cameras @ invert_pose(np.stack(self._inputs[: len(cameras)]))
+            refined = C_all.__getitem__
         for j in layer.alive_tracks():
             tr = layer.tracks[j]
             k = alias.get(tr.key, (tr.key, None))[0]
@@ -238,12 +244,12 @@ class OfflineEstimator:
                 except RuntimeError:
                     cov = None
             covs[k] = cov
-            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras_refined=refined)
+            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, refined)
             objects[j] = ObjectEstimate(j, T, ext, cov, tr.moving)
         per_frame = self._per_frame(poses, covs, alias, refined)
         return FinalEstimate(objects=objects, cameras=cameras, per_frame=per_frame, stats=self.stats())
 
-    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, refined: bool = False) -> PerFrameEstimates:
+    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, refined=None) -> PerFrameEstimates:
         layer = self.live.layer
         alias = alias or {}
         covs = covs or {}

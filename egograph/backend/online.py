@@ -62,6 +62,10 @@ class CameraTrack:
     def array(self) -> np.ndarray:
         return self._T[: self.n].copy()
 
+    def take(self, frames: np.ndarray) -> np.ndarray:
+        """The poses of ``frames`` (n, 4, 4) (identity for frames never set)."""
+        return self._T[np.asarray(frames, dtype=np.intp)]
+
 
 class OnlineEstimator:
     """iSAM2 with constant cameras: each observation is a prior ``X̂_t ∘ Z`` on

@@ -58,6 +58,7 @@ class OnlineSlamEstimator:
         self.smoother = self._new_smoother()
         self.inputs = CameraTrack()
         self.cams = CameraTrack()
+        self.corr = CameraTrack()  # C_t = X(t) X̂_t^-1 (identity until refined)
         self.ts: dict[int, int] = {}  # key -> frame of its last factor (the smoother's timestamps)
         self.frozen: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         self.window: deque[tuple[int, list[FactorRecord]]] = deque()
@@ -145,7 +146,19 @@ class OnlineSlamEstimator:
         if X in self.ts:
             self.cams.set(t, self.smoother.calculateEstimatePose3(X).matrix())
             self.last_frame = t
+        self._update_corrections(leaving)
         return self._read(up.touched_keys, up.merged)
+
+    def _update_corrections(self, left: list[int]) -> None:
+        """``C_t = X(t) X̂_t^-1`` of the window's cameras (and those that just
+        left it): what the graph's refinement did to the world each input
+        camera lifted its points into."""
+        frames = [a for k in list(self.ts) + list(left) for kind, a, _ in [self.keys.decode(k)] if kind == "camera"]
+        for f in frames:
+            self.corr.set(f, self.camera_pose(f) @ invert_pose(self.inputs[f]))
+
+    def _correction(self, frames: np.ndarray) -> np.ndarray:
+        return self.corr.take(frames)
 
     def _exists(self, key: int) -> bool:
         """In the window, or left it with an estimate that comes back as a prior."""
@@ -232,7 +245,7 @@ class OnlineSlamEstimator:
         self.layer.resolve_shapes(self.camera_pose)
         for j, cov in covs.items():
             tr = self.layer.tracks[j]
-            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, cameras_refined=True)
+            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self._correction)
             est = ObjectEstimate(j, T, ext, cov, tr.moving)
             self.estimates[j] = est
             out[j] = est
@@ -290,6 +303,7 @@ class OnlineSlamEstimator:
             kind, a, _ = self.keys.decode(k)
             if kind == "camera":
                 self.cams.set(a, values.atPose3(k).matrix())
+                self.corr.set(a, self.cams[a] @ invert_pose(self.inputs[a]))
         objects = {}
         for j in self.layer.alive_tracks():
             tr = self.layer.tracks[j]
@@ -305,7 +319,7 @@ class OnlineSlamEstimator:
                 T, cov = self.frozen[tr.key]
             else:
                 T, cov = self.layer.poses[tr.key], self._cov.get(tr.key)
-            B, ext, cov_b = self.layer.shaped(tr.key, T, tr.extent, cov, cameras_refined=True)
+            B, ext, cov_b = self.layer.shaped(tr.key, T, tr.extent, cov, self._correction)
             objects[j] = ObjectEstimate(j, B, ext, cov_b, tr.moving)
             self.layer.poses[tr.key] = T
         self.estimates = dict(objects)
