@@ -198,11 +198,11 @@ class OfflineEstimator:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else "RuntimeError"
             log.error("offline batch: GTSAM fault, keeping the online estimates: %s", msg)
             self.live.faults.solver.append((-1, msg))
-            refined = None
+            correction = None
             if not isinstance(self.live, OnlineEstimator):
                 cams = live_final.cameras
-                refined = (cams @ invert_pose(np.stack(self._inputs[: len(cams)]))).__getitem__
-            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None, refined=refined)
+                correction = (cams @ invert_pose(np.stack(self._inputs[: len(cams)]))).__getitem__
+            live_final.per_frame = self._per_frame({k: T for k, T in layer.poses.items()}, None, correction=correction)
             return live_final
         alias = merge_aliases(layer)
         marg = None
@@ -228,10 +228,10 @@ class OfflineEstimator:
         objects = {}
         covs: dict[int, np.ndarray | None] = {}
         # the batch's world is the input's only with trusted, unrefined cameras
-        refined = None
+        correction = None
         if opt_cams or not isinstance(self.live, OnlineEstimator):
             C_all = cameras @ invert_pose(np.stack(self._inputs[: len(cameras)]))
-            refined = C_all.__getitem__
+            correction = C_all.__getitem__
         for j in layer.alive_tracks():
             tr = layer.tracks[j]
             k = alias.get(tr.key, (tr.key, None))[0]
@@ -244,12 +244,12 @@ class OfflineEstimator:
                 except RuntimeError:
                     cov = None
             covs[k] = cov
-            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, refined)
+            T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, correction)
             objects[j] = ObjectEstimate(j, T, ext, cov, tr.moving)
-        per_frame = self._per_frame(poses, covs, alias, refined)
+        per_frame = self._per_frame(poses, covs, alias, correction)
         return FinalEstimate(objects=objects, cameras=cameras, per_frame=per_frame, stats=self.stats())
 
-    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, refined=None) -> PerFrameEstimates:
+    def _per_frame(self, poses: dict[int, np.ndarray], covs, alias=None, correction=None) -> PerFrameEstimates:
         layer = self.live.layer
         alias = alias or {}
         covs = covs or {}
@@ -265,7 +265,7 @@ class OfflineEstimator:
                     continue
                 frames.append(f)
                 kk = alias.get(k, (k, None))[0]
-                T, e, c = layer.shaped(k, poses[k], ext, covs.get(kk) if not mv else None, refined)
+                T, e, c = layer.shaped(k, poses[k], ext, covs.get(kk) if not mv else None, correction)
                 ests.append(ObjectEstimate(j, T, e, c, mv))
             if not frames:
                 continue
