@@ -102,6 +102,7 @@ class TrackerConfig:
     merge_tau: float = 0.001  # tau of Eq. 6 (its ratio is at most |V_small| / (|V_small| + |V_big|); docs/tracking.md)
     merge_every: int = 1  # frames between merge checks
     moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
+    max_moving_extent_m: float = 0.6  # moving flags of detections / tracks longer than this are ignored (furniture)
     # OSNOM-style Lift-Match-Keep baseline (pipeline.tracker = "osnom"): one 3D point per object
     osnom_lambda_dist: float = 1.0  # cost per metre between the object's point and the detection's
     osnom_lambda_feat: float = 0.5  # cost weight of (1 - cosine similarity)
@@ -113,7 +114,6 @@ class TrackerConfig:
 class BackendConfig:
     trusted_poses: bool = True  # cameras are constants (online / offline without camera refinement)
     robust_kernel: str = "huber"  # "huber" | "cauchy" | "none"
-    max_moving_extent_m: float = 0.6  # moving flags of detections / tracks longer than this are ignored (furniture)
     robust_k: float = 1.345
     camera_prior_sigma_t: float = 0.02  # metres, input trajectory prior (online-slam / offline)
     camera_prior_sigma_r: float = 0.01  # radians
