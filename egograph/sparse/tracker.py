@@ -33,7 +33,7 @@ from egograph.tracking.association import AssociationResult, ObjectSet, associat
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.iou import iou_3d_batch
 from egograph.tracking.merging import co_observed
-from egograph.tracking.track import Track, blend_embedding
+from egograph.tracking.track import Track
 from egograph.tracking.voxels import bounded_downsample
 from egograph.tracking.tracker import Tracker
 from egograph.types import OrientedBox
@@ -119,12 +119,7 @@ class SparseTrack(Track):
             self.fused = interpolate_box(box, 1.0, box, 0.0, self.up)  # the prediction, gravity aligned
             self.fused_weight = w
             P = np.asarray(det.points, dtype=np.float64)
-        self._set_points(P, frame_index)
-        self.embedding = blend_embedding(self.embedding, det.embedding, alpha)
-        self.last_seen = max(self.last_seen, int(frame_index))
-        self.seen_frames.add(int(frame_index))
-        self.num_updates += 1
-        self._count_mask(det)
+        self._record_update(P, det, frame_index, alpha)
 
     def absorb_track(self, other: "Track", merge: Merge) -> None:
         if isinstance(other, SparseTrack):

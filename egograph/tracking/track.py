@@ -155,7 +155,11 @@ class Track:
         if self.movable(det):
             self.moving_frames.append(int(frame_index))
         static = not self.is_moving(frame_index, hold)
-        P = update_points(self.points, det.points, static)
+        self._record_update(update_points(self.points, det.points, static), det, frame_index, alpha)
+
+    def _record_update(self, P: np.ndarray, det: Detection, frame_index: int, alpha: float) -> None:
+        """Bookkeeping of one matched detection: the new point set P_i^t, the
+        blended embedding (Eq. 5, right), last/seen frames and mask counts."""
         self._set_points(P, frame_index)
         self.embedding = blend_embedding(self.embedding, det.embedding, alpha)
         self.last_seen = max(self.last_seen, int(frame_index))
