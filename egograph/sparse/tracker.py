@@ -29,7 +29,7 @@ from egograph.frontend.boxes import canonicalize_box, gravity_aligned_canonical
 from egograph.observations import Detection, Merge
 from egograph.sparse.config import resolve_up, sparse_config
 from egograph.sparse.lifting import up_basis
-from egograph.tracking.association import AssociationResult, ObjectSet, associate, candidate_pairs, cosine_similarity
+from egograph.tracking.association import AssociationResult, ObjectSet, cosine_similarity
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.iou import iou_3d_batch
 from egograph.tracking.merging import co_observed
@@ -233,29 +233,18 @@ class SparseTracker(Tracker):
         return bool(A) and bool(B) and A.isdisjoint(B)
 
     def _geometric(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
-        ac = self.cfg.association
-        n = ac.chamfer_samples
-        corners = self.sc.chamfer_on == "corners"
-        dclouds = [SampledCloud(box_cloud(d.box) if corners else d.points, n) for d in dets]
-        dsets = ObjectSet.build([d.box for d in dets], dclouds, [d.embedding for d in dets])
-        nt, nd = len(ids), len(dets)
-        nothing = AssociationResult(np.zeros((0, 2), dtype=np.intp), np.zeros(0), np.arange(nt), np.arange(nd))
-        if nt == 0 or nd == 0:
-            return nothing
-        tracks = [self.tracks[i] for i in ids]
-        centers = np.array([t.box.center for t in tracks])
-        radii = np.array([t.bounding_radius for t in tracks])
-        pairs = candidate_pairs(centers, radii, dsets.centers, dsets.radii, ac.gate_center_m)
-        sub = np.unique(pairs[:, 0])
-        if len(sub) == 0:
-            return nothing
-        st = [tracks[k] for k in sub]
-        tsets = ObjectSet.build([t.box for t in st], [t.cloud(n) for t in st], [t.embedding for t in st])
-        r = associate(tsets, dsets, ac)
-        matches = r.matches.copy()
-        matches[:, 0] = sub[matches[:, 0]]
-        return AssociationResult(matches, r.match_costs, np.setdiff1d(np.arange(nt), matches[:, 0]),
-                                 r.unmatched_detections, r.num_candidates, r.num_costed)
+        """Eq. 4 on the sparse boxes: the dense tracker's gated assignment with
+        box-corner (or selected-point) clouds, no cloud bounds, no moving gate."""
+        return Tracker._associate(self, ids, dets)
+
+    def _detection_cloud(self, det: Detection, n: int) -> SampledCloud:
+        return SampledCloud(box_cloud(det.box) if self.sc.chamfer_on == "corners" else det.points, n)
+
+    def _track_set(self, tracks, n: int) -> ObjectSet:
+        return ObjectSet.build([t.box for t in tracks], [t.cloud(n) for t in tracks], [t.embedding for t in tracks])
+
+    def _moving_gate(self, tracks) -> None:
+        return None
 
     def hard_pairs(self, ids: list[int], dets: list[Detection]) -> list[tuple[int, int]]:
         """(track index, detection index) pairs fixed by anchors, one per track and detection."""

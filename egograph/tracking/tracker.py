@@ -167,7 +167,7 @@ class Tracker:
         ac = self.cfg.association
         n = ac.chamfer_samples
         dsets = ObjectSet.build(
-            [d.box for d in dets], [SampledCloud(d.points, n) for d in dets], [d.embedding for d in dets]
+            [d.box for d in dets], [self._detection_cloud(d, n) for d in dets], [d.embedding for d in dets]
         )
         nt, nd = len(ids), len(dets)
         nothing = AssociationResult(np.zeros((0, 2), dtype=np.intp), np.zeros(0), np.arange(nt), np.arange(nd))
@@ -181,18 +181,28 @@ class Tracker:
         if len(sub) == 0:
             return nothing
         st = [tracks[k] for k in sub]
-        tsets = ObjectSet.build(
-            [t.box for t in st], [t.cloud(n) for t in st], [t.embedding for t in st],
-            cloud_centroids=np.array([t.centroid for t in st]), cloud_radii=np.array([t.radius for t in st]),
-        )
-        moving = np.array([t.is_moving(self._frame, self._hold) for t in st], dtype=bool)
-        r = associate(tsets, dsets, ac, moving=moving)
+        r = associate(self._track_set(st, n), dsets, ac, moving=self._moving_gate(st))
         matches = r.matches.copy()
         matches[:, 0] = sub[matches[:, 0]]
         return AssociationResult(
             matches, r.match_costs, np.setdiff1d(np.arange(nt), matches[:, 0]), r.unmatched_detections,
             r.num_candidates, r.num_costed,
         )
+
+    def _detection_cloud(self, det: Detection, n: int) -> SampledCloud:
+        """The cloud a detection is compared with in Eq. 4's Chamfer term."""
+        return SampledCloud(det.points, n)
+
+    def _track_set(self, tracks: list[Track], n: int) -> ObjectSet:
+        """The candidate tracks packed for costing (with their cloud bounds for pruning)."""
+        return ObjectSet.build(
+            [t.box for t in tracks], [t.cloud(n) for t in tracks], [t.embedding for t in tracks],
+            cloud_centroids=np.array([t.centroid for t in tracks]), cloud_radii=np.array([t.radius for t in tracks]),
+        )
+
+    def _moving_gate(self, tracks: list[Track]) -> np.ndarray | None:
+        """Which candidate tracks get the looser gate of held-moving tracks."""
+        return np.array([t.is_moving(self._frame, self._hold) for t in tracks], dtype=bool)
 
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
         tc = self.cfg.tracker
