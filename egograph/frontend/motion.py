@@ -133,6 +133,24 @@ def mask_motion_scores(
     }
 
 
+def _binned_step_scores(cell, count_weights, length, unit, S: int, M: int, steps, fill: str):
+    """Eq. 2 step by step: per (step, mask) bin the mean displacement length
+    and mean unit direction over the bin's points, then ``m`` (the window sum
+    of the mean lengths, gaps filled per ``fill``) and ``|d|`` (the norm of the
+    mean of the per-step mean directions). ``cell`` = step * M + mask index;
+    ``count_weights`` counts each entry (None: 1 each)."""
+    n = np.bincount(cell, weights=count_weights, minlength=S * M).reshape(S, M).astype(np.float64)
+    sm = np.bincount(cell, weights=length, minlength=S * M).reshape(S, M)
+    su = np.stack([np.bincount(cell, weights=unit[:, c], minlength=S * M) for c in range(3)], axis=-1).reshape(S, M, 3)
+    has = n > 0
+    n_steps = np.maximum(has.sum(axis=0), 1)
+    mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
+    mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
+    m = _window_motion(mean_step, has, steps, fill)
+    dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
+    return m, dn
+
+
 def _window_motion(mean_step: np.ndarray, has: np.ndarray, steps: int, fill: str = "mean") -> np.ndarray:
     """``m`` of Eq. 1-2 per mask from its mean step lengths ``mean_step``
     (S, M), where ``has`` (S, M) says which displacements had points: the
@@ -218,17 +236,7 @@ def mask_motion_scores_stepwise(
     norm, unit, ok = norm[:, point_ok], unit[:, point_ok], ok[:, point_ok]
     cell = (np.arange(S)[:, None] * M + inv[None, :]).ravel()  # (step, mask) bins
     w = ok.ravel().astype(np.float64)
-    n = np.bincount(cell, weights=w, minlength=S * M).reshape(S, M)
-    sm = np.bincount(cell, weights=norm.ravel(), minlength=S * M).reshape(S, M)
-    su = np.stack(
-        [np.bincount(cell, weights=unit[..., c].ravel(), minlength=S * M) for c in range(3)], axis=-1
-    ).reshape(S, M, 3)
-    has = n > 0
-    n_steps = np.maximum(has.sum(axis=0), 1)
-    mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
-    mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
-    m = _window_motion(mean_step, has, steps, fill)
-    dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
+    m, dn = _binned_step_scores(cell, w, norm.ravel(), unit.reshape(-1, 3), S, M, steps, fill)
     npts = np.bincount(inv, minlength=M)
     moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
     return {
@@ -313,15 +321,7 @@ def _per_step_scores(
     ids, inv = np.unique(mask, return_inverse=True)
     M = len(ids)
     cell = step * M + inv
-    n = np.bincount(cell, minlength=S * M).reshape(S, M).astype(np.float64)
-    sm = np.bincount(cell, weights=length, minlength=S * M).reshape(S, M)
-    su = np.stack([np.bincount(cell, weights=unit[:, c], minlength=S * M) for c in range(3)], axis=-1).reshape(S, M, 3)
-    has = n > 0
-    n_steps = np.maximum(has.sum(axis=0), 1)
-    mean_step = np.where(has, sm / np.maximum(n, 1), 0.0)
-    mean_unit = np.where(has[..., None], su / np.maximum(n, 1)[..., None], 0.0)
-    m = _window_motion(mean_step, has, steps, fill)
-    dn = np.linalg.norm(mean_unit.sum(axis=0) / n_steps[:, None], axis=1)
+    m, dn = _binned_step_scores(cell, None, length, unit, S, M, steps, fill)
     pair = np.unique(inv * (int(pinv.max()) + 1) + pinv)  # distinct (mask, point)
     npts = np.bincount(pair // (int(pinv.max()) + 1), minlength=M)
     moving = (m >= tau_m) & (dn >= tau_d) & (npts >= max(int(min_points), 1))
