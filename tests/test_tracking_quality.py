@@ -9,37 +9,10 @@ import numpy as np
 import pytest
 
 from egograph.config import Config
-from egograph.frontend.boxes import box_pca
-from egograph.observations import Detection
 from egograph.tracking.chamfer import chamfer_distance
 from egograph.tracking.merging import duplicate_count
 from egograph.tracking.tracker import Tracker
-from egograph.types import CameraIntrinsics, Frame
-
-V = 0.01
-K = CameraIntrinsics(100.0, 100.0, 50.0, 50.0, 100, 100)
-
-
-def shell(lo, hi):
-    r = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
-    g = np.stack(np.meshgrid(*r, indexing="ij"), -1).reshape(-1, 3)
-    return g[np.any((g == np.asarray(lo)) | (g == np.asarray(hi)), axis=1)]
-
-
-def pts(cells):
-    return (np.asarray(cells, dtype=np.float64) + 0.5) * V
-
-
-def det(mask_id, P, moving=False, emb=None):
-    P = np.asarray(P, dtype=np.float64)
-    return Detection(mask_id=mask_id, pixel_count=3 * len(P), bbox_2d=(0, 0, 10, 10), points=P,
-                     box=box_pca(P), embedding=emb, moving=moving)
-
-
-def frame(i):
-    T = np.eye(4)
-    T[:3, 3] = (0.0, 0.0, -2.0)
-    return Frame(i, 1000 * i, np.zeros((2, 2, 3), np.uint8), T, K)
+from tracking_builders import det, frame, pts, shell
 
 
 CUBE = shell((0, 0, 0), (1, 1, 1))  # 8 cells, 2 cm across

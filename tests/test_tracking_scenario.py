@@ -12,43 +12,12 @@ from egograph.config import Config
 from egograph.errors import InputError
 from egograph.frontend.boxes import box_pca, gravity_aligned_canonical
 from egograph.geometry import invert_pose
-from egograph.observations import Detection, ObjectEstimate
+from egograph.observations import ObjectEstimate
 from egograph.tracking.merging import duplicate_count
 from egograph.tracking.osnom import OsnomTracker
 from egograph.tracking.tracker import Tracker
-from egograph.types import CameraIntrinsics, Frame, OrientedBox
-
-V = 0.01
-K = CameraIntrinsics(100.0, 100.0, 50.0, 50.0, 100, 100)
-
-
-def shell(lo, hi):
-    """Integer cells on the surface of the cell box [lo, hi] (inclusive)."""
-    r = [np.arange(lo[a], hi[a] + 1) for a in range(3)]
-    g = np.stack(np.meshgrid(*r, indexing="ij"), -1).reshape(-1, 3)
-    return g[np.any((g == np.asarray(lo)) | (g == np.asarray(hi)), axis=1)]
-
-
-def pts(cells):
-    return (np.asarray(cells, dtype=np.float64) + 0.5) * V
-
-
-def det(mask_id, P, emb=None, moving=False, box=None):
-    return Detection(
-        mask_id=mask_id,
-        pixel_count=3 * len(P),
-        bbox_2d=(0, 0, 10, 10),
-        points=np.asarray(P, dtype=np.float64),
-        box=box if box is not None else box_pca(P),
-        embedding=emb,
-        moving=moving,
-    )
-
-
-def frame(i, cam=(0.0, 0.0, -2.0)):
-    T = np.eye(4)
-    T[:3, 3] = cam
-    return Frame(i, 1000 * i, np.zeros((2, 2, 3), np.uint8), T, K)
+from egograph.types import OrientedBox
+from tracking_builders import V, det, frame, pts, shell
 
 
 def cfg_with(**tracker):
