@@ -57,8 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     report = evaluate_run(seq, run)
     print("[4/4] egograph viz")
     written = render_run(run, seq=seq)
-    m = json.loads((run / "metrics.json").read_text())
-    pcl = m.get("pcl", {})
+    pcl = report.to_dict().get("pcl", {})
     print()
     print(f"objects in the map: {summary.num_objects}   moved: {summary.num_moving}   "
           f"frames: {summary.num_frames} at {summary.fps:.1f} frames/s")

@@ -17,7 +17,6 @@
 from __future__ import annotations
 
 import csv
-import json
 import logging
 from pathlib import Path
 
@@ -31,6 +30,7 @@ from egograph.output.writer import (
     atomic_write_json,
     atomic_write_text,
     id_color,
+    read_metrics,
     read_object_points,
     read_scene,
     read_summary,
@@ -277,13 +277,7 @@ def export_json(run: Path, scene: dict, out: Path) -> Path:
             {"frame": f, "timestamp_ns": ts, "center": c, "quat_wxyz": q} for f, ts, c, q in traj.get(i, [])
         ]
         objects.append(d)
-    metrics = None
-    mp = run / "metrics.json"
-    if mp.is_file():
-        try:
-            metrics = json.loads(mp.read_text())
-        except ValueError as e:
-            raise InputError(f"not valid JSON ({e})", mp) from None
+    metrics = read_metrics(run)
     doc = {
         "format": "egograph-scene-export",
         "schema_version": scene["schema_version"],

@@ -41,6 +41,7 @@ DECIMALS = {"position": 6, "quat": 7, "pose": 9, "cov": 12, "score": 6}
 TRACKS = "tracks.jsonl"
 SCENE = "scene.json"
 SUMMARY = "summary.json"
+METRICS = "metrics.json"
 CONFIG = "config.toml"
 LOG = "log.txt"
 OBJECTS = "objects"
@@ -546,14 +547,24 @@ def read_scene(run: str | Path) -> dict:
     return scene
 
 
-def read_summary(run: str | Path) -> dict | None:
-    path = _run_file(run, SUMMARY)
+def _read_optional_json(run: str | Path, name: str) -> dict | None:
+    path = _run_file(run, name)
     if not path.is_file():
         return None
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except ValueError as e:
         raise InputError(f"not valid JSON ({e})", path) from None
+
+
+def read_summary(run: str | Path) -> dict | None:
+    """``RUN/summary.json``, or ``None`` when the run has none."""
+    return _read_optional_json(run, SUMMARY)
+
+
+def read_metrics(run: str | Path) -> dict | None:
+    """``RUN/metrics.json`` (written by ``egograph eval``), or ``None``."""
+    return _read_optional_json(run, METRICS)
 
 
 def read_object_points(run: str | Path, track_id: int) -> np.ndarray:
@@ -588,6 +599,7 @@ __all__ = [
     "read_tracks",
     "read_scene",
     "read_summary",
+    "read_metrics",
     "read_object_points",
     "scene_boxes",
     "atomic_write_bytes",

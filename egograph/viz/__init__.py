@@ -15,7 +15,6 @@ The benchmark harness draws its multi-method figures with
 
 from __future__ import annotations
 
-import json
 import logging
 import tomllib
 from pathlib import Path
@@ -124,12 +123,10 @@ def render_run(
     mask_dir = _run_mask_dir(run) or "masks"
     sequence = open_sequence(seq, mask_dir=mask_dir) if seq is not None else None
     written = [render_bev_of_run(run, out / "bev.png", sequence)]
-    mp = run / "metrics.json"
-    if mp.is_file():
-        try:
-            metrics = json.loads(mp.read_text())
-        except ValueError as e:
-            raise InputError(f"not valid JSON ({e})", mp) from None
+    from egograph.output.writer import read_metrics
+
+    metrics = read_metrics(run)
+    if metrics is not None:
         written += render_metrics_plots(metrics, out, name=str(metrics.get("sequence", run.name)))
     else:
         log.info("%s: no metrics.json (run 'egograph eval' first); PCL plots skipped", run)
