@@ -122,3 +122,19 @@ def graph_summary(records: list[FactorRecord], keys: KeyScheme = OBJECT_KEYS) ->
     allkeys = {k for r in records for k in r.keys}
     sym = Counter(chr(gtsam.Symbol(k).chr()) for k in allkeys)
     return {"factors": dict(kinds), "keys": dict(sym), "num_factors": len(records), "num_keys": len(allkeys)}
+
+
+def publish_estimates(layer, poses: dict[int, np.ndarray], covs: dict[int, np.ndarray | None],
+                      camera_pose: Callable[[int], np.ndarray], store: dict[int, ObjectEstimate],
+                      correction: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[int, ObjectEstimate]:
+    """The graph's key poses -> the boxes the tracker adopts: hand ``poses``
+    to the object layer, resolve the tracker boxes it carries, and build one
+    :class:`ObjectEstimate` per track of ``covs`` (kept in ``store`` too)."""
+    layer.set_poses(poses)
+    layer.resolve_shapes(camera_pose)
+    out: dict[int, ObjectEstimate] = {}
+    for j, cov in covs.items():
+        tr = layer.tracks[j]
+        T, ext, cov = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, correction)
+        out[j] = store[j] = ObjectEstimate(j, T, ext, cov, tr.moving)
+    return out

@@ -7,7 +7,7 @@ import logging
 import gtsam
 import numpy as np
 
-from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update
+from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
 from egograph.backend.layer import LayerUpdate, ObjectLayer
 from egograph.config import Config
 from egograph.geometry import is_valid_pose
@@ -143,7 +143,6 @@ class OnlineEstimator:
         tracks.update(self.keys.track_of(k) for k in up.touched_keys)
         for kept, removed in up.merged:
             self.estimates.pop(removed, None)
-        out: dict[int, ObjectEstimate] = {}
         poses: dict[int, np.ndarray] = {}
         covs: dict[int, np.ndarray | None] = {}
         want_cov = self.cfg.backend.covariances
@@ -159,15 +158,7 @@ class OnlineEstimator:
             if want_cov and (cov is None or tr.key in up.touched_keys):
                 cov = self._marginal(tr.key)
             covs[j] = cov
-        self.layer.set_poses(poses)
-        self.layer.resolve_shapes(self.camera_pose)
-        for j, cov in covs.items():
-            tr = self.layer.tracks[j]
-            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov)
-            est = ObjectEstimate(j, T, ext, cov, tr.moving)
-            self.estimates[j] = est
-            out[j] = est
-        return out
+        return publish_estimates(self.layer, poses, covs, self.camera_pose, self.estimates)
 
     def _marginal(self, key: int) -> np.ndarray | None:
         try:

@@ -24,7 +24,7 @@ from collections import deque
 import gtsam
 import numpy as np
 
-from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update
+from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
 from egograph.backend.layer import ObjectLayer
 from egograph.backend.online import CameraTrack, isam2_params, _with_pose
 from egograph.config import Config
@@ -218,7 +218,6 @@ class OnlineSlamEstimator:
     def _read(self, touched: set[int], merged) -> dict[int, ObjectEstimate]:
         for _, removed in merged:
             self.estimates.pop(removed, None)
-        out = {}
         poses = {}
         budget = int(self.cfg.backend.slam_covariances_per_frame)
         if self.cfg.backend.covariances and budget > 0:
@@ -241,15 +240,7 @@ class OnlineSlamEstimator:
             if cov is None and self.cfg.backend.covariances:
                 cov = self._approx_cov(tr.key)
             covs[j] = cov
-        self.layer.set_poses(poses)
-        self.layer.resolve_shapes(self.camera_pose)
-        for j, cov in covs.items():
-            tr = self.layer.tracks[j]
-            T, ext, cov = self.layer.shaped(tr.key, poses[tr.key], tr.extent, cov, self._correction)
-            est = ObjectEstimate(j, T, ext, cov, tr.moving)
-            self.estimates[j] = est
-            out[j] = est
-        return out
+        return publish_estimates(self.layer, poses, covs, self.camera_pose, self.estimates, self._correction)
 
     def _accumulate_information(self, records: list[FactorRecord]) -> None:
         """Per object key, the diagonal information its factors give it with
