@@ -116,7 +116,7 @@ def build(opts: SynthOptions, seed: int, preset: str = "") -> tuple[Layout, Scri
         return build_aria(opts, r_layout, r_script)
     layout = build_layout(layout_spec(opts), r_layout)
     spec = WalkSpec(interactions=opts.interactions, pick_prob=opts.pick_prob, head_turn_prob=opts.head_turn_prob,
-                    tempo=opts.tempo, rearrange_prob=opts.rearrange_prob)
+                    tempo=opts.tempo, rearrange_prob=opts.rearrange_prob, handling=opts.handling)
     return layout, plan_walk(layout, spec, opts.frames, opts.fps, r_script)
 
 
@@ -265,7 +265,7 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     ]
     interactions = [Interaction(h.instance_id, h.grasp, h.release, "right") for h in script.held]
 
-    meta = {"synth": {"preset": preset, "seed": int(seed), "options": asdict(opts),
+    meta = {"synth": {"preset": preset, "seed": int(seed), "options": _recorded_options(opts),
                       "mask_id_map": "gt/mask_id_map.json", "look_alike_groups": _look_alikes(layout),
                       "renderer": renderer.backend}}
     writer = SequenceWriter(out, intr, name=out.name, fps=opts.fps, source=f"egograph-synth:{preset}",
@@ -341,6 +341,19 @@ def generate(preset: str, seed: int, out: Path, frames: int | None = None, size:
     timings.update({f"{k}_cpu": clock.cpu[k] * ms for k in ("render", "degrade", "write")})
     timings.update(total=wall * ms, cpu=cpu * ms)
     return SynthInfo(N, len(layout.objects), len(interactions), out, timings)
+
+
+#: options added after the first release, recorded in meta.json only when set (older presets'
+#: meta.json stay byte-identical)
+_LATER_OPTIONS = {"handling": 0}
+
+
+def _recorded_options(opts: SynthOptions) -> dict:
+    d = asdict(opts)
+    for k, default in _LATER_OPTIONS.items():
+        if d.get(k) == default:
+            d.pop(k)
+    return d
 
 
 def _look_alikes(layout: Layout) -> list[list[int]]:

@@ -29,6 +29,7 @@ class SynthOptions:
     head_turn_prob: float = 0.3
     tempo: float = 1.0
     rearrange_prob: float = 0.0  # chance of a second put-down + pick-up at one stop
+    handling: int = 0  # > 0: same-surface moves per stop, put down next to look-alikes (kitchen-handling)
     # outputs
     points_per_frame: int = 300  # sparse world points in points/ (0 = none)
     pred_masks: bool = True  # masks_pred/ (degraded GT masks, unstable ids)
@@ -62,6 +63,12 @@ PRESETS: dict[str, SynthOptions] = {
     "kitchen-busy": SynthOptions(frames=3000, width=512, height=512, scene="kitchen", objects=110,
                                  unique_models=16, interactions=18, pick_prob=1.0, head_turn_prob=0.2, tempo=0.6,
                                  rearrange_prob=0.7),
+    # a person working at kitchen counters: many short moves over the counter next to look-alikes,
+    # and a carry from one counter to the next (>= 8 interactions in 400 frames); close-range work
+    # with a semi-dense point map (at 300 points a frame a held can gets ~1 point and is never lifted)
+    "kitchen-handling": SynthOptions(frames=400, width=512, height=512, scene="kitchen", objects=110,
+                                     unique_models=12, interactions=10, pick_prob=1.0, head_turn_prob=0.1,
+                                     handling=3, points_per_frame=1000),
     "apartment-drift": SynthOptions(**_APARTMENT, pose_drift=True, pose_jitter=True),
     "apartment-noisy": SynthOptions(**_APARTMENT, depth_noise=True, mask_noise=True),
     "aria-walk": SynthOptions(frames=340, width=512, height=512, scene="aria", objects=60, unique_models=30,

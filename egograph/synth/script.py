@@ -83,6 +83,9 @@ class HeldObject:
     dest_surface: int
     yaw_offset: float = 0.0  # object yaw minus camera yaw while carried
     T_object_hand: np.ndarray | None = None
+    carry: str = "head"  # "head": rides with the head between the surfaces; "arc": slid over the same surface
+    lift_m: float = 0.15  # "arc": height of the carry above the surface
+    T_reach_from: np.ndarray | None = None  # world hand pose the reach starts from (None: the hand's rest)
 
 
 @dataclass
@@ -107,11 +110,30 @@ class Script:
         T[:3, 3] = Twc[:3, 3] + Ry @ HOLD_BODY
         return T
 
+    def arc_pose(self, h: HeldObject, f: int) -> np.ndarray:
+        """World pose of an object moved over its surface ("arc" carry): lifted
+        by ``lift_m`` from grasp to ``lift_end``, slid (position and yaw, smoothstep)
+        to above its destination until ``place_start``, lowered until release."""
+        up = np.array([0.0, 0.0, h.lift_m])
+        if f < h.lift_end:
+            T = h.T_rest.copy()
+            T[:3, 3] = T[:3, 3] + up * float(smoothstep((f - h.grasp) / max(h.lift_end - h.grasp, 1)))
+            return T
+        if f <= h.place_start:
+            T = blend_pose(h.T_rest, h.T_dest, float(smoothstep((f - h.lift_end) / max(h.place_start - h.lift_end, 1))))
+            T[:3, 3] = T[:3, 3] + up
+            return T
+        T = h.T_dest.copy()
+        T[:3, 3] = T[:3, 3] + up * (1.0 - float(smoothstep((f - h.place_start) / max(h.release - h.place_start, 1))))
+        return T
+
     def object_pose(self, h: HeldObject, f: int) -> np.ndarray:
         if f <= h.grasp:
             return h.T_rest
         if f >= h.release:
             return h.T_dest
+        if h.carry == "arc":
+            return self.arc_pose(h, f)
         if f < h.lift_end:
             return blend_pose(h.T_rest, self.carry_pose(h, f), float(smoothstep((f - h.grasp) / (h.lift_end - h.grasp))))
         if f <= h.place_start:
@@ -131,7 +153,7 @@ class Script:
             if f < h.grasp:
                 Tg = h.T_rest @ h.T_object_hand
                 s = float(smoothstep((f - h.reach_start) / max(h.grasp - h.reach_start, 1)))
-                return blend_pose(self.hand_rest(f, Tg), Tg, s)
+                return blend_pose(self.hand_rest(f, Tg) if h.T_reach_from is None else h.T_reach_from, Tg, s)
             if f <= h.release:
                 return self.object_pose(h, f) @ h.T_object_hand
             Tr = h.T_dest @ h.T_object_hand
@@ -243,6 +265,9 @@ class WalkSpec:
     speed: float = 1.1  # m/s walking
     tempo: float = 1.0  # < 1: faster dwell (tiny)
     rearrange_prob: float = 0.0  # chance of a second put-down + pick-up at one stop
+    handling: int = 0  # > 0: work at counters; this many same-surface moves per stop ("arc" carries)
+    carry_lift_m: float = 0.15  # height of an "arc" carry above the surface
+    min_move_m: float = 0.15  # an "arc" move puts the object down at least this far from where it was
 
 
 class _Keys:
@@ -307,15 +332,49 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
                 return xy
         return None
 
+    def work_surface(sid):  # handling mode: counters, tables, sideboards with a few objects on them
+        s = surfaces[sid]
+        return s.z >= 0.6 and s.clearance >= 0.9 and len(pickable(sid)) >= 2
+
+    def near_spot(sid, iid, origin_xy):
+        """Handling mode: a free spot of surface ``sid`` for ``iid``, at least ``min_move_m`` from
+        ``origin_xy`` (when given), as close as possible to a look-alike of it on the surface
+        (else to any object there): the nearest edge-to-edge gap over 200 sampled spots."""
+        s, m = surfaces[sid], layout.object(iid).model
+        r = m.footprint_radius
+        lo, hi = -s.size / 2 + r, s.size / 2 - r
+        if np.any(lo > hi) or m.height > s.clearance:
+            return None
+        xy = rng.uniform(lo, hi, size=(200, 2))
+        ok = np.ones(len(xy), bool)
+        if origin_xy is not None:
+            ok &= np.linalg.norm(xy - origin_xy, axis=1) >= spec.min_move_m
+        occ = sorted(occupant[sid].items())
+        if not occ:
+            k = np.flatnonzero(ok)
+            return xy[k[0]] if len(k) else None
+        Q = np.array([q for _, (q, _) in occ])
+        gap = np.linalg.norm(xy[:, None] - Q[None], axis=2) - np.array([rq for _, (_, rq) in occ])[None] - r
+        ok &= np.all(gap > 0.02, axis=1)
+        if not ok.any():
+            return None
+        alike = np.array([layout.object(j).model_key == layout.object(iid).model_key for j, _ in occ])
+        score = gap[:, alike if alike.any() else np.ones(len(occ), bool)].min(axis=1)
+        return xy[int(np.argmin(np.where(ok, score, np.inf)))]
+
     tp = spec.tempo
-    est_stop = 3.2 * tp
+    handling = spec.handling > 0
+    est_stop = (3.2 + 2.6 * spec.handling) * tp if handling else 3.2 * tp
     # ---- choose stops
-    start = int(rng.choice([s.id for s in surfaces if pickable(s.id)] or [0]))
+    first = [s.id for s in surfaces if work_surface(s.id)] if handling else []
+    start = int(rng.choice(first or [s.id for s in surfaces if pickable(s.id)] or [0]))
     stops = [start]
     est = est_stop
     while True:
         cur = surfaces[stops[-1]]
         cand = [s for s in surfaces if s.id != cur.id and np.linalg.norm(s.stand - cur.stand) > 0.25]
+        if handling:
+            cand = [s for s in cand if work_surface(s.id)] or cand
         if not cand:
             break
         d = np.array([np.linalg.norm(s.stand - cur.stand) for s in cand])
@@ -339,6 +398,82 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
     events: list[dict] = []  # pick/place times, converted to frames after scaling
     holding: dict | None = None
     remaining = spec.interactions
+
+    def _pick(sid, iid, chain, carry, dest_xy=None):
+        o = layout.object(iid)
+        T_o = pose_cur[iid]
+        g = T_o[:3, 3] + [0, 0, 0.5 * o.model.height]
+        s = surfaces[sid]
+        keys.add(keys.now + 0.35 * tp, *s.stand, *_look(s.stand, z_eye, g))
+        t_reach = keys.now
+        t_grasp = keys.add(keys.now + 0.5 * tp, *s.stand, *_look(s.stand, z_eye, g))
+        t_lift = keys.add(keys.now + (0.4 if carry == "arc" else 0.5) * tp, *s.stand,
+                          *_look(s.stand, z_eye, g + [0, 0, spec.carry_lift_m]))
+        xy, _ = occupant[sid].pop(iid)
+        return dict(iid=iid, sid=sid, xy=xy, t_reach=t_reach, t_grasp=t_grasp, t_lift=t_lift, T_rest=T_o.copy(),
+                    yaw_o=float(np.arctan2(T_o[1, 0], T_o[0, 0])), chain=chain, carry=carry, dest_xy=dest_xy)
+
+    def _place(hold, sid, xy):
+        """Put ``hold`` down at ``xy`` of surface ``sid`` (camera at the current stop)."""
+        m = layout.object(hold["iid"]).model
+        s, here = surfaces[sid], surfaces[stops_now[0]]
+        w = s.local_to_world(xy)
+        g = np.array([w[0], w[1], s.z])
+        if hold["carry"] == "arc":  # slide over the surface, then lower
+            t_place = keys.add(keys.now + 0.6 * tp, *here.stand, *_look(here.stand, z_eye, g + [0, 0, spec.carry_lift_m]))
+            t_rel = keys.add(keys.now + 0.5 * tp, *here.stand, *_look(here.stand, z_eye, g))
+            yaw = hold["yaw_o"] + float(rng.uniform(-0.8, 0.8))
+        else:
+            keys.add(keys.now + 0.35 * tp, *here.stand, *_look(here.stand, z_eye, g))
+            t_place = keys.now + 0.05
+            t_rel = keys.add(keys.now + 0.6 * tp, *here.stand, *_look(here.stand, z_eye, g + [0, 0, 0.02]))
+            yaw = float(rng.uniform(-np.pi, np.pi))
+        T_dest = np.eye(4)
+        T_dest[:3, :3] = yaw_matrix(yaw)
+        T_dest[:3, 3] = (w[0], w[1], s.z)
+        occupant[sid][hold["iid"]] = (xy, m.footprint_radius)
+        pose_cur[hold["iid"]] = T_dest
+        events.append(dict(hold, t_place=t_place, t_release=t_rel, T_dest=T_dest, dest=sid))
+        keys.add(keys.now + 0.3 * tp, *here.stand, *_look(here.stand, z_eye, g))
+
+    stops_now = [stops[0]]
+
+    def _handle_stop(k, sid, holding, remaining):
+        """Handling mode at stop ``k``: put down what is carried (next to a look-alike), make up to
+        ``spec.handling`` same-surface moves, then pick something up to carry to the next stop."""
+        stops_now[0] = sid
+        chain = False  # the hand goes straight from a release to the next grasp
+        if holding is not None:
+            xy = near_spot(sid, holding["iid"], None)
+            if xy is None and k == len(stops) - 1:
+                _place(holding, holding["sid"], holding["xy"])  # back where it came from (still free)
+                holding, chain = None, True
+            elif xy is not None:
+                _place(holding, sid, xy)
+                holding, chain = None, True
+        for _move in range(spec.handling):
+            if remaining <= 0 or holding is not None:
+                break
+            cands = [int(i) for i in rng.permutation(pickable(sid))]
+            for iid in cands[:4]:
+                xy0 = occupant[sid][iid][0]
+                r0 = occupant[sid].pop(iid)
+                dest = near_spot(sid, iid, xy0)
+                occupant[sid][iid] = r0
+                if dest is not None:
+                    break
+            else:
+                break
+            hold = _pick(sid, iid, chain, "arc", dest)
+            remaining -= 1
+            _place(hold, sid, dest)
+            chain = True
+        if k < len(stops) - 1 and remaining > 0 and holding is None:
+            cands = pickable(sid)
+            if cands:
+                holding = _pick(sid, int(rng.choice(cands)), chain, "head")
+                remaining -= 1
+        return holding, remaining
     for k, sid in enumerate(stops):
         s = surfaces[sid]
         centre = np.array([*s.center, s.z])
@@ -360,7 +495,9 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
         for _ in range(int(rng.integers(1, 3))):
             g = np.array([*s.local_to_world(rng.uniform(-s.size / 2, s.size / 2) * 0.8), s.z])
             keys.add(keys.now + 0.6 * tp, *s.stand, *_look(s.stand, z_eye, g))
-        cycles = 2 if rng.random() < spec.rearrange_prob else 1  # a second put-down/pick-up at the same stop
+        if handling:
+            holding, remaining = _handle_stop(k, sid, holding, remaining)
+        cycles = 0 if handling else (2 if rng.random() < spec.rearrange_prob else 1)  # a second put-down/pick-up here
         for _cycle in range(cycles):
             if holding is not None:  # put it down here
                 m = layout.object(holding["iid"]).model
@@ -439,7 +576,9 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
     for e in events:
         g, lift = frame(e["t_grasp"]), frame(e["t_lift"])
         ps, rel = frame(e["t_place"]), frame(e["t_release"])
-        reach = min(frame(e["t_reach"]), g - 1)
+        prev = script.held[-1] if script.held else None
+        chain = bool(e.get("chain")) and prev is not None and prev.release < g - 1
+        reach = min(prev.release + 1 if chain else frame(e["t_reach"]), g - 1)
         lift = max(lift, g + 1)
         ps = max(ps, lift)
         rel = max(rel, ps + 1)
@@ -450,6 +589,11 @@ def plan_walk(layout: Layout, spec: WalkSpec, num_frames: int, fps: float, rng: 
         yaw_cam = float(np.arctan2(T[g][1, 2], T[g][0, 2]))
         h = HeldObject(e["iid"], reach, g, lift, ps, rel, retract, e["T_rest"], e["T_dest"], e["dest"],
                        yaw_offset=e["yaw_o"] - yaw_cam)
+        if handling:
+            h.carry, h.lift_m = e["carry"], spec.carry_lift_m
+        if chain:  # the hand moves from the previous release straight to this grasp
+            prev.retract_end = prev.release
+            h.T_reach_from = prev.T_dest @ prev.T_object_hand
         c_local, ext = o.model.box_local
         Tg = grasp_hand_pose(e["T_rest"], c_local, 0.5 * float(np.hypot(ext[0], ext[1])) * 0.8, T[g])
         h.T_object_hand = np.linalg.inv(e["T_rest"]) @ Tg
