@@ -44,7 +44,7 @@ from typing import Any
 
 from egograph.bench.machine import describe_machine, machine_info
 from egograph.bench.suite import MethodSpec, SequenceSpec, Suite, load_suite
-from egograph.bench.table import PCL_RADII, format_table, metrics_row
+from egograph.bench.table import PCL_RADII, format_table, metrics_row, sum_survival
 from egograph.errors import ConfigError
 
 log = logging.getLogger("egograph.bench")
@@ -81,6 +81,18 @@ def _evaluate_run(seq: Path, run: Path):
     from egograph.eval import evaluate_run
 
     return evaluate_run(seq, run)
+
+
+def _held_id_survival(seq: Path, run: Path) -> dict | None:
+    """Held-object id survival of a run (None, with a warning, when the sequence cannot give it)."""
+    from egograph.errors import InputError
+    from egograph.sparse.survival import held_id_survival
+
+    try:
+        return held_id_survival(seq, run).to_dict()
+    except InputError as e:
+        log.warning("no held-id survival for %s: %s", run, e)
+        return None
 
 
 def _mean_over_sequences(metrics: list[dict]) -> dict:
@@ -165,6 +177,7 @@ class RunJob:
     method: MethodSpec
     cache_dir: Path
     run_dir: Path
+    survival: bool = False  # also count held-object id survival (the suite's survival = true)
 
 
 @dataclass
@@ -177,6 +190,7 @@ class RunRecord:
     metrics: dict | None = None
     summary: dict | None = None
     error: str | None = None
+    survival: dict | None = None  # SurvivalCounts.to_dict() when the suite counts it
 
     @property
     def ok(self) -> bool:
@@ -208,8 +222,9 @@ def execute_run(job: RunJob) -> RunRecord:
             summary_d = summary.to_dict()
         else:
             summary_d = json.loads((run_dir / "summary.json").read_text())
+        survival = _held_id_survival(seq, run_dir) if job.survival else None
         return RunRecord(job.sequence.name, job.method.name, "ok", str(run_dir), time.perf_counter() - t0,
-                         metrics=metrics, summary=summary_d)
+                         metrics=metrics, summary=summary_d, survival=survival)
     except Exception as e:  # recorded, the suite goes on
         msg = f"{type(e).__name__}: {e}"
         with contextlib.suppress(OSError):
@@ -431,8 +446,12 @@ class SuiteResult:
         mean_metrics = _mean_over_sequences(metrics) if metrics else None
         fps_vals = [f for r in recs if (f := r.fps) is not None]
         fps = sum(fps_vals) / len(fps_vals) if fps_vals else None
-        row = metrics_row(mean_metrics, fps)
-        return {"metrics": mean_metrics, "row": row, "fps": fps, "sequences": [r.sequence for r in recs]}
+        survival = sum_survival([r.survival for r in recs]) if self.suite.survival else None
+        row = metrics_row(mean_metrics, fps, survival)
+        out = {"metrics": mean_metrics, "row": row, "fps": fps, "sequences": [r.sequence for r in recs]}
+        if self.suite.survival:
+            out["survival"] = survival  # summed over the sequences, not averaged
+        return out
 
     def table(self) -> str:
         """The mean-over-sequences table (Markdown), with a line on failures."""
@@ -448,7 +467,7 @@ class SuiteResult:
             r = self.record(sequence, m.name)
             if r is None:
                 continue
-            rows.append((m.label if r.ok else f"{m.label} (failed)", metrics_row(r.metrics, r.fps)))
+            rows.append((m.label if r.ok else f"{m.label} (failed)", metrics_row(r.metrics, r.fps, r.survival)))
         return format_table(rows)
 
     def curves(self) -> dict[str, tuple[list[float], list[float]]]:
@@ -507,7 +526,10 @@ class SuiteResult:
             "Scores in percent. PCL<sub>R</sub> at the final frame (paper Sec. 4.2, R in metres) and their average; "
             "AP and F1 averaged over 3D IoU 0.05:0.05:0.50 on the final scene; motion precision/recall over "
             "(object, frame) pairs; fps = frames / wall time of `egograph run` (evaluation excluded). "
-            "Best value per column in bold.",
+            + ("Held ids survived = interactions whose held object has the same track id before the grasp and "
+               "after the release / interactions with a track of it on both sides, summed over the sequences "
+               "(`egograph.sparse.survival`). " if s.survival else "")
+            + "Best value per column in bold.",
             "",
             "## Per sequence",
         ]
@@ -617,7 +639,7 @@ def run_suite(
     cache_dir = cache_dir.absolute()
     out_dir.mkdir(parents=True, exist_ok=True)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    jobs = [RunJob(seq, m, cache_dir, out_dir / "runs" / seq.name / m.name) for seq, m in s.jobs()]
+    jobs = [RunJob(seq, m, cache_dir, out_dir / "runs" / seq.name / m.name, survival=s.survival) for seq, m in s.jobs()]
     log.info("bench %s: %d sequence(s) x %d method(s) = %d run(s) -> %s", s.name, len(s.sequences), len(s.methods), len(jobs), out_dir)
     t0 = time.perf_counter()
     if ray_address:

@@ -6,6 +6,7 @@ A suite is a TOML file with three parts::
     name = "default"
     config = "../dense.toml"       # base config of every method (relative to this file)
     # cache = "cache"              # sequence cache (default: <results>/../cache)
+    # survival = true              # also count held-object id survival (a "Held ids survived" column)
 
     [[sequences]]                  # a synthetic preset, generated once and cached
     preset = "apartment"
@@ -47,9 +48,10 @@ from typing import Any
 from egograph.errors import ConfigError
 
 #: The synthetic presets ``egograph.synth`` documents (used when it does not export its own list).
-DOCUMENTED_PRESETS = ("tiny", "tabletop", "apartment", "kitchen-busy", "apartment-drift", "apartment-noisy", "aria-walk")
+DOCUMENTED_PRESETS = ("tiny", "tabletop", "apartment", "kitchen-busy", "kitchen-handling", "apartment-drift", "apartment-noisy",
+                      "aria-walk")
 
-_SUITE_KEYS = {"name", "description", "config", "cache"}
+_SUITE_KEYS = {"name", "description", "config", "cache", "survival"}
 _SEQUENCE_KEYS = {"name", "preset", "seed", "frames", "size", "adt", "path", "in_mean", "methods", "max_frames"}
 _METHOD_KEYS = {"label", "config", "overrides", "description"}
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
@@ -147,6 +149,7 @@ class Suite:
     description: str = ""
     cache: Path | None = None
     sha256: str = ""
+    survival: bool = False  # count held-object id survival per run (egograph.sparse.survival)
 
     def method(self, name: str) -> MethodSpec:
         for m in self.methods:
@@ -169,6 +172,7 @@ class Suite:
             "path": str(self.path),
             "sha256": self.sha256,
             "description": self.description,
+            "survival": self.survival,
             "sequences": [s.to_dict() for s in self.sequences],
             "methods": [m.to_dict() for m in self.methods],
         }
@@ -350,6 +354,9 @@ def parse_suite(data: dict[str, Any], path: Path, sha256: str = "") -> Suite:
     name = head.get("name", ctx.path.stem)
     if not isinstance(name, str):
         raise ctx.error("[suite]", f"name must be a string, got {name!r}")
+    survival = head.get("survival", False)
+    if not isinstance(survival, bool):
+        raise ctx.error("[suite]", f"survival must be true or false, got {survival!r}")
     return Suite(
         name=name,
         path=ctx.path,
@@ -358,6 +365,7 @@ def parse_suite(data: dict[str, Any], path: Path, sha256: str = "") -> Suite:
         description=str(head.get("description", "")),
         cache=cache,
         sha256=sha256,
+        survival=survival,
     )
 
 

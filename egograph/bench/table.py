@@ -22,6 +22,8 @@ class Column:
     header: str
     higher_is_better: bool = True
     bold_best: bool = True
+    optional: bool = False  # shown only when some row has a value
+    ratio: bool = False  # the value is a (numerator, denominator) pair of counts, printed "n/d"
 
 
 COLUMNS: tuple[Column, ...] = (
@@ -31,8 +33,30 @@ COLUMNS: tuple[Column, ...] = (
     Column("f1", "F1"),
     Column("motion_p", "Motion P"),
     Column("motion_r", "Motion R"),
+    # held-object id survival (egograph.sparse.survival): survived / evaluated interactions, summed
+    Column("held_ids", "Held ids survived", bold_best=False, optional=True, ratio=True),
     Column("fps", "fps", bold_best=False),
 )
+
+
+def survival_cell(survival: Mapping[str, Any] | None) -> tuple[int, int] | None:
+    """The ``held_ids`` cell, ``(survived, evaluated)``, from a survival dict
+    (``SurvivalCounts.to_dict()`` or a sum of them); None when there is none."""
+    if not survival:
+        return None
+    try:
+        return int(survival["survived"]), int(survival["evaluated"])
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def sum_survival(items: Sequence[Mapping[str, Any] | None]) -> dict[str, int] | None:
+    """``interactions``, ``evaluated`` and ``survived`` summed over the dicts that
+    exist (None when none does)."""
+    got = [d for d in items if d]
+    if not got:
+        return None
+    return {k: sum(int(d.get(k, 0)) for d in got) for k in ("interactions", "evaluated", "survived")}
 
 
 def _num(v: Any) -> float | None:
@@ -57,19 +81,23 @@ def _pcl(pcl: Mapping[str, Any], r: str) -> float | None:
     return None
 
 
-def metrics_row(metrics: Mapping[str, Any] | None, fps: float | None = None) -> dict[str, float | None]:
+def metrics_row(metrics: Mapping[str, Any] | None, fps: float | None = None,
+                survival: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The table's columns from a ``metrics.json`` dict (scores in percent):
     ``pcl[R]`` for each R, ``pcl["avg"]``, ``ap``, ``f1``,
-    ``motion.precision``, ``motion.recall``, and ``fps`` (from the run summary)."""
+    ``motion.precision``, ``motion.recall``, and ``fps`` (from the run summary);
+    ``held_ids`` = ``(survived, evaluated)`` from a survival dict, when given."""
     m = metrics or {}
     pcl = m.get("pcl") or {}
     motion = m.get("motion") or {}
-    row: dict[str, float | None] = {f"pcl_{r}": _pcl(pcl, r) for r in PCL_RADII}
+    row: dict[str, Any] = {f"pcl_{r}": _pcl(pcl, r) for r in PCL_RADII}
     row["pcl_avg"] = _num(pcl.get("avg"))
     row["ap"] = _num(m.get("ap"))
     row["f1"] = _num(m.get("f1"))
     row["motion_p"] = _num(motion.get("precision"))
     row["motion_r"] = _num(motion.get("recall"))
+    if survival is not None:
+        row["held_ids"] = survival_cell(survival)
     row["fps"] = _num(fps)
     return row
 
@@ -78,22 +106,29 @@ def _fmt(v: float | None, digits: int) -> str:
     return "–" if v is None else f"{v:.{digits}f}"
 
 
-def format_table(rows: Sequence[tuple[str, Mapping[str, float | None]]], digits: int = 2, fps_digits: int = 1) -> str:
-    """A Markdown table: one line per ``(label, row)``, columns :data:`COLUMNS`.
-    The best value of every quality column is bold (ties: all of them); a
-    missing value prints as an en dash."""
-    header = "| Method | " + " | ".join(c.header for c in COLUMNS) + " |"
-    rule = "|:--|" + "|".join("--:" for _ in COLUMNS) + "|"
+def format_table(rows: Sequence[tuple[str, Mapping[str, Any]]], digits: int = 2, fps_digits: int = 1) -> str:
+    """A Markdown table: one line per ``(label, row)``, columns :data:`COLUMNS`
+    (an optional column only when some row has a value for it). The best value
+    of every quality column is bold (ties: all of them); a missing value prints
+    as an en dash; a ratio column prints ``n/d``."""
+    columns = [c for c in COLUMNS if not c.optional or any(r.get(c.key) is not None for _, r in rows)]
+    header = "| Method | " + " | ".join(c.header for c in columns) + " |"
+    rule = "|:--|" + "|".join("--:" for _ in columns) + "|"
     best: dict[str, float] = {}
-    for c in COLUMNS:
+    for c in columns:
+        if c.ratio or not c.bold_best:
+            continue
         vals = [round(v, digits) for _, r in rows if (v := r.get(c.key)) is not None]
-        if c.bold_best and len(vals) > 1:
+        if len(vals) > 1:
             best[c.key] = max(vals) if c.higher_is_better else min(vals)
     lines = [header, rule]
     for label, r in rows:
         cells = []
-        for c in COLUMNS:
+        for c in columns:
             v = r.get(c.key)
+            if c.ratio:
+                cells.append("–" if v is None else f"{int(v[0])}/{int(v[1])}")
+                continue
             text = _fmt(v, fps_digits if c.key == "fps" else digits)
             if v is not None and c.key in best and round(v, digits) == best[c.key]:
                 text = f"**{text}**"
