@@ -125,6 +125,9 @@ class BackendConfig:
     lag_frames: int = 30  # window of the fixed-lag smoother (online-slam), frames
     static_obs_every: int = 10  # trusted cameras: summarise a still static object's observations into one factor per k
     slam_obs_every: int = 3  # camera variables: a factor for every k-th observation of a still static object
+    online_bounded: bool = True  # online: one combined prior per landmark, past retired (graph the size of the map)
+    retire_after: int = 30  # online_bounded: frames at rest after which an object's past leaves the graph
+    online_prior_window: int = 4  # online_bounded: robust summaries per landmark before they fold into its combined prior
     trajectory_preset: str = ""  # "" (use the sigmas above) | "aria_mps" | "tum" | "kitti" | "vo" | "vio" (docs/backend.md)
     relinearize_threshold: float = 0.01
     covariances: bool = True

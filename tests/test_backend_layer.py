@@ -21,6 +21,7 @@ def test_layer_in_caller_isam2_matches_online_estimator():
                       outlier_rate=0.05)
     split_track(pb, 2, 40)
     cfg = Config()
+    cfg.backend.online_bounded = False  # every factor the layer emits stays, as in the caller's graph
     est = make_estimator("online", cfg)
     for r in pb.results:
         est.update(r)

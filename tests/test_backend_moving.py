@@ -2,6 +2,7 @@
 a new static landmark linked to the chain (one identity, one history)."""
 
 import numpy as np
+import pytest
 
 from egograph.backend import make_estimator
 from egograph.backend.synthetic import camera_loop, perturb
@@ -34,13 +35,19 @@ def carried_object(seed=0):
     return results, truth, np.array(raw)
 
 
-def test_online_chain_follows_motion_and_new_landmark_after_stop():
+@pytest.mark.parametrize("bounded", [False, True])
+def test_online_chain_follows_motion_and_new_landmark_after_stop(bounded):
     results, truth, raw = carried_object()
-    est = make_estimator("online", Config())
+    cfg = Config()
+    cfg.backend.online_bounded = bounded
+    est = make_estimator("online", cfg)
     online = {}
+    history = {}
     for r in results:
         out = est.update(r)
         online[r.frame_index] = out[3]
+        if r.frame_index == 90:  # at rest since frame 71, not yet retired (retire_after = 30)
+            history = list(est.layer.tracks[3].history)
     # while carried the estimate is the current node O(3, t), within a few sigma
     for t in range(42, 70):
         assert online[t].moving
@@ -49,12 +56,25 @@ def test_online_chain_follows_motion_and_new_landmark_after_stop():
     assert not fin.objects[3].moving
     assert np.linalg.norm(fin.objects[3].T_world_object[:3, 3] - truth[-1]) < 0.01
     tr = est.layer.tracks[3]
-    kinds = [est.keys.decode(k)[0] for _, k, _ in tr.history]
+    kinds = [est.keys.decode(k)[0] for _, k, _ in history]
     assert kinds[0] == "landmark" and kinds[-1] == "landmark" and kinds.count("landmark") == 2
     assert kinds.count("moving") == 31  # one node per carried frame (40..70)
     assert est.keys.decode(tr.key) == ("landmark", 3, 1)  # a NEW landmark, segment 1
-    st = est.stats()["factors"]
-    assert st["link"] == 2 and st["motion"] == 30
+    added = est.stats()["factors_added"]
+    assert added["link"] == 2 and added["motion"] == 30
+    now = est.stats()["factors"]
+    if bounded:
+        # 30 frames after the stop the past left the graph: landmark 0, the chain and its links;
+        # what stays is the present landmark with its priors (the window of robust summaries and
+        # the combined prior the older ones were folded into)
+        assert [k for _, k, _ in tr.history] == [tr.key]
+        assert set(now) == {"object_prior"} and now["object_prior"] <= cfg.backend.online_prior_window + 1
+        assert est.stats()["num_keys"] == 1
+        assert not any(est.isam.valueExists(k) for _, k, _ in history[:-1])
+        assert set(est.layer.poses) == {tr.key}
+    else:
+        assert [k for _, k, _ in tr.history] == [k for _, k, _ in history]
+        assert now["link"] == 2 and now["motion"] == 30
 
 
 def test_offline_smoothed_trajectory_beats_raw_observations():

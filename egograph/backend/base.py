@@ -65,13 +65,13 @@ def guarded_update(
     records: list[FactorRecord],
     new_keys: list[int],
     initial: Callable[[int], np.ndarray],
-    apply: Callable[[gtsam.NonlinearFactorGraph, gtsam.Values], None],
+    apply: Callable[[gtsam.NonlinearFactorGraph, gtsam.Values, list[FactorRecord]], None],
     rebuild: Callable[[], None],
     kernel,
     faults: Faults,
     key_track: Callable[[int], int | None],
 ) -> tuple[list[FactorRecord], set[int | None]]:
-    """Add ``records`` through ``apply(graph, values)``; on a GTSAM fault
+    """Add ``records`` through ``apply(graph, values, records)``; on a GTSAM fault
     (``RuntimeError``: indeterminant system, non-finite values, ...) drop the
     factors of the responsible track (the one GTSAM names, else each track in
     turn), log it with the frame and track, ``rebuild()`` the solver from the
@@ -89,7 +89,7 @@ def guarded_update(
             if k in used:
                 values.insert(k, gtsam.Pose3(initial(k)))
         try:
-            apply(graph, values)
+            apply(graph, values, pending)
             return pending, dropped
         except RuntimeError as e:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__

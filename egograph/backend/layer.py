@@ -83,6 +83,10 @@ class _Track:
     first_frame: int = 0
     merged_into: int | None = None
     pending_shape: tuple | None = None  # (frame, T_world_box, extent, X̂_t): the tracker's box of this frame
+    # bounded layers, the current static segment's priors in the graph: its latest robust summaries
+    # and ``base``, the combined (non-robust) prior the older ones were folded into
+    window: list = field(default_factory=list)
+    base: FactorRecord | None = None
 
     @property
     def extent(self) -> np.ndarray:
@@ -99,6 +103,20 @@ class LayerUpdate:
     observed_tracks: set[int] = field(default_factory=set)
     merged: list[tuple[int, int]] = field(default_factory=list)  # (kept, removed)
     dropped: list[tuple[int, int, str]] = field(default_factory=list)  # (frame, track, reason)
+    # bounded layers: the combined priors that supersede older ones (remove those from the solver in the
+    # same update), and the keys retired this frame (remove all their factors)
+    folds: list["Fold"] = field(default_factory=list)
+    retired: set[int] = field(default_factory=set)
+
+
+@dataclass
+class Fold:
+    """A static segment's oldest robust summary folded into its combined prior:
+    ``new`` replaces both ``old`` (``None`` for the first fold) and ``summary``."""
+
+    new: FactorRecord
+    old: FactorRecord | None
+    summary: FactorRecord
 
 
 @dataclass
@@ -132,6 +150,26 @@ class ObjectLayer:
     object keys). ``motion_symbol=None``: moving nodes share ``object_symbol``.
     Feed the solver's estimates back with :meth:`set_poses` (the layer uses
     them to initialise new nodes and to relabel box axes at merges).
+
+    ``bounded=True`` (trusted cameras only; egograph's ``online`` estimator)
+    keeps the graph the size of the map, whatever the sequence length:
+
+    * each static segment has at most ``cfg.online_prior_window`` robust
+      summary priors plus ONE combined prior: when a summary leaves the
+      window it is folded into the combined prior (information-weighted, the
+      first-order sum of :func:`summarise_poses`, with the Huber weight the
+      summary has at the current estimate), which *replaces* both
+      (``LayerUpdate.folds``: the caller removes them in the same update,
+      iSAM2's ``removeFactorIndices``). The window keeps the robust kernel
+      working on recent evidence (an early outlier is folded with the weight
+      the majority gives it, not the full one);
+    * ``cfg.retire_after`` frames after an object comes to rest, its past
+      (earlier landmarks, the moving chain, tracks fused into them) is
+      retired (``LayerUpdate.retired``: the caller removes every factor on
+      those keys; the layer forgets their poses). Their last estimates were
+      published when they were current; what stays is the object's present
+      landmark with its own prior, which the weak random-walk links to the
+      past barely constrained.
     """
 
     def __init__(
@@ -142,6 +180,7 @@ class ObjectLayer:
         camera_key: Callable[[int], int] | None = None,
         keep_raw: bool = False,
         summarise: bool | None = None,
+        bounded: bool = False,
     ) -> None:
         self.cfg = cfg or BackendConfig()
         self.keys = KeyScheme(object_symbol=object_symbol, motion_symbol=motion_symbol)
@@ -151,6 +190,10 @@ class ObjectLayer:
         self.summarise = camera_key is None and summarise is not False
         self.every = max(1, int(self.cfg.static_obs_every if self.summarise else self.cfg.slam_obs_every))
         self.keep_raw = keep_raw
+        self.bounded = bool(bounded) and self.summarise
+        self.window = max(1, int(self.cfg.online_prior_window))
+        self.retire_after = max(0, int(self.cfg.retire_after)) if self.bounded else 0
+        self._retire_due: list[tuple[int, int]] = []  # (frame, track): look at the track's past then
         self.tracks: dict[int, _Track] = {}
         self.poses: dict[int, np.ndarray] = {}  # last known pose of every key the layer created
         self.inserted: set[int] = set()  # keys whose initial value the solver has
@@ -191,11 +234,13 @@ class ObjectLayer:
                 continue
             self.n_observations += 1
             self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
-            if not obs.moving:
+            if not obs.moving and not self.bounded:  # only a refined camera path reads them (not online)
                 self._add_obs_frame(self.tracks[int(obs.track_id)].key, obs, t)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
         self._take_shapes(result, t, up.observed_tracks | {k for k, _ in up.merged})
+        if self._retire_due:
+            self._retire(t, up)
         self._emit(up, graph, values)
         return up
 
@@ -238,6 +283,22 @@ class ObjectLayer:
         kind, _, sub = self.keys.decode(k)
         if kind == "landmark":
             tr.segment = sub
+
+    def reject(self, rejected: list[FactorRecord], folds: list[Fold]) -> None:
+        """The solver rejected ``rejected`` (a fault): undo their folds and take
+        them out of the segments' windows (bounded layers)."""
+        ids = {id(r) for r in rejected}
+        if not ids:
+            return
+        for f in reversed(folds):
+            tr = self.tracks.get(int(f.new.track)) if f.new.track is not None else None
+            if id(f.new) in ids and tr is not None and tr.base is f.new:
+                tr.base = f.old
+                tr.window.insert(0, f.summary)
+        for j in {r.track for r in rejected}:
+            tr = self.tracks.get(int(j)) if j is not None else None
+            if tr is not None:
+                tr.window = [r for r in tr.window if id(r) not in ids]
 
     def resolve_shapes(self, camera_pose: Callable[[int], np.ndarray]) -> list[int]:
         """Attach the shapes taken this frame to their keys, once the solver's
@@ -403,9 +464,11 @@ class ObjectLayer:
             self.tracks[j] = tr
             tr.history.append((t, key, tr.moving))
             self._new_key(key, T_wo, up)
-            up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
+            rec = self._obs_record(key, obs, t, T_wc, T_wo)
+            up.records.append(rec)
             if not tr.moving:
                 tr.n_graph = tr.n_seen = 1
+                tr.window = [rec]
         elif not obs.moving and not tr.moving:
             tr.n_seen += 1
             if self.summarise:
@@ -431,7 +494,7 @@ class ObjectLayer:
                 up.records.append(rec)
                 self.structure.append(rec)
                 up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
-                tr.key, tr.moving = key, True
+                tr.key, tr.moving, tr.window, tr.base = key, True, [], None
                 tr.history.append((t, key, True))
         else:  # it stopped: a new static landmark, linked to the last moving node
             dt = max(t_ns - tr.last_ns, 0) * 1e-9
@@ -443,10 +506,13 @@ class ObjectLayer:
             rec = FactorRecord("link", (prev, key), np.eye(4), rw, False, t, j)
             up.records.append(rec)
             self.structure.append(rec)
-            up.records.append(self._obs_record(key, obs, t, T_wc, T_wo))
-            tr.key, tr.moving = key, False
+            rec = self._obs_record(key, obs, t, T_wc, T_wo)
+            up.records.append(rec)
+            tr.key, tr.moving, tr.window, tr.base = key, False, [rec], None
             tr.n_graph = tr.n_seen = 1
             tr.history.append((t, key, False))
+            if self.retire_after:
+                self._retire_due.append((t + self.retire_after, j))
         tr.last_frame, tr.last_ns = t, t_ns
         if self.keep_raw:
             self.raw.append((t, j, tr.key, Z, T_wc, float(obs.sigma_t), float(obs.sigma_r), float(obs.weight)))
@@ -459,18 +525,71 @@ class ObjectLayer:
             return
         if len(buf) == 1:
             f, T_wo, st, sr, w, obs = buf[0]
-            up.records.append(self._obs_record(tr.key, obs, f, None, T_wo))
-            tr.n_graph += 1
-            return
-        T = np.stack([b[1] for b in buf])
-        k = self.cfg.robust_k if self.kernel is not None else None
-        T_mean, st, sr, n_eff = summarise_poses(
-            T, np.array([b[2] for b in buf]), np.array([b[3] for b in buf]), np.array([b[4] for b in buf]), k
-        )
-        rec = FactorRecord("object_prior", (tr.key,), T_mean, pose_sigmas(st, sr), True, buf[-1][0],
-                           tr.track_id, weight=len(buf))
+            rec = self._obs_record(tr.key, obs, f, None, T_wo)
+        else:
+            T = np.stack([b[1] for b in buf])
+            k = self.cfg.robust_k if self.kernel is not None else None
+            T_mean, st, sr, n_eff = summarise_poses(
+                T, np.array([b[2] for b in buf]), np.array([b[3] for b in buf]), np.array([b[4] for b in buf]), k
+            )
+            rec = FactorRecord("object_prior", (tr.key,), T_mean, pose_sigmas(st, sr), True, buf[-1][0],
+                               tr.track_id, weight=len(buf))
         up.records.append(rec)
         tr.n_graph += len(buf)
+        if self.bounded:
+            tr.window.append(rec)
+            while len(tr.window) > self.window:
+                self._fold(tr, tr.window.pop(0), up)
+
+    def _fold(self, tr: _Track, summary: FactorRecord, up: LayerUpdate) -> None:
+        """Fold ``summary`` into the segment's combined prior, with the Huber
+        weight it has at the current estimate of the key."""
+        w = 1.0
+        T_est = self.poses.get(tr.key)
+        if self.kernel is not None and T_est is not None:
+            w = huber_weight(T_est, summary, self.cfg.robust_k)
+        new = fuse_priors(tr.base, summary, w)
+        up.folds.append(Fold(new, tr.base, summary))
+        up.records.append(new)
+        tr.base = new
+
+    def _past_keys(self, j: int, include_last: bool) -> set[int]:
+        """The keys of track ``j``'s history (all, or all but its present
+        key) and of the tracks fused into one of them."""
+        tr = self.tracks.get(j)
+        if tr is None:
+            return set()
+        keys = {k for _, k, _ in (tr.history if include_last else tr.history[:-1])}
+        for m in self.merges:
+            if m.kept == j and m.kept_key in keys:
+                keys |= self._past_keys(m.removed, include_last=True)
+        return keys
+
+    def _retire(self, t: int, up: LayerUpdate) -> None:
+        """Retire the past of the tracks at rest for ``retire_after`` frames
+        (bounded layers, see the class docstring): their keys go to
+        ``up.retired`` and out of the layer's bookkeeping."""
+        due = sorted({j for f, j in self._retire_due if f <= t})
+        self._retire_due = [(f, j) for f, j in self._retire_due if f > t]
+        keys: set[int] = set()
+        for j in due:
+            tr = self.tracks.get(j)
+            if tr is None or (tr.moving and tr.merged_into is None):
+                continue  # gone, or moving again: its next stop schedules it anew
+            keys |= self._past_keys(j, include_last=False)
+        if not keys:
+            return
+        for tr in self.tracks.values():
+            if any(k in keys for _, k, _ in tr.history):
+                tr.history = [h for h in tr.history if h[1] not in keys]
+        for k in keys:
+            self.poses.pop(k, None)
+            self.shapes.pop(k, None)
+            self.obs_frames.pop(k, None)
+            self.inserted.discard(k)
+        self.structure = [r for r in self.structure if not any(k in keys for k in r.keys)]
+        up.retired |= keys
+        log.debug("frame %d: retired %d keys of tracks %s", t, len(keys), due)
 
     def _merge(self, kept: int, removed: int, t: int, up: LayerUpdate) -> None:
         kept, removed = self.resolve(kept), self.resolve(removed)
@@ -526,6 +645,34 @@ class ObjectLayer:
                     up.touched_keys.add(k)
             if graph is not None:
                 graph.add(to_factor(rec, self.kernel))
+
+
+def huber_weight(T: np.ndarray, rec: FactorRecord, k: float) -> float:
+    """The Huber weight ``min(1, k / r)`` of the isotropic Pose3 prior ``rec``
+    at the pose ``T``, ``r`` its whitened distance (chordal angle / sigma_r,
+    translation / sigma_t)."""
+    s = np.asarray(rec.sigmas, dtype=np.float64)
+    M = np.asarray(rec.measurement, dtype=np.float64)
+    ang = np.linalg.norm(T[:3, :3] - M[:3, :3]) / np.sqrt(2.0)  # chordal ~ angle
+    r = float(np.hypot(np.linalg.norm(T[:3, 3] - M[:3, 3]) / s[3], ang / s[0]))
+    return min(1.0, k / max(r, 1e-12))
+
+
+def fuse_priors(base: FactorRecord | None, summary: FactorRecord, w: float = 1.0) -> FactorRecord:
+    """One prior with the information of the isotropic Pose3 priors ``base``
+    and ``summary`` (``w`` scales the summary's): the information-weighted
+    mean pose of :func:`summarise_poses` with ``sigma' = (sigma_b^-2 +
+    w sigma_s^-2)^-1/2`` for translation and rotation; ``weight`` counts the
+    observations of both. The result is NOT robust: a kernel on a prior that
+    holds hundreds of observations would scale all of them down together as
+    soon as anything else (a fusion) pulled the estimate by a few of its
+    tiny sigmas; outliers are handled by ``w`` when a summary is folded."""
+    recs = [summary] if base is None else [base, summary]
+    ws = np.array([w] if base is None else [1.0, w])
+    s = np.stack([np.asarray(r.sigmas, dtype=np.float64) for r in recs])
+    T, st, sr, _ = summarise_poses(np.stack([r.measurement for r in recs]), s[:, 3], s[:, 0], ws, None)
+    return FactorRecord("object_prior", summary.keys, T, pose_sigmas(st, sr), False, summary.frame, summary.track,
+                        weight=sum(r.weight for r in recs))
 
 
 def _frame_problems(observations: list[Observation], t: int) -> list[str | None]:
@@ -616,4 +763,4 @@ def raw_records(layer: ObjectLayer, camera_key: Callable[[int], int] | None, cam
             for i, r in enumerate(layer.raw)]
 
 
-__all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "Shape", "raw_records"]
+__all__ = ["ObjectLayer", "LayerUpdate", "MergeRecord", "Shape", "Fold", "fuse_priors", "huber_weight", "raw_records"]

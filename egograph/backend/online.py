@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import logging
+from collections import Counter
 
 import gtsam
 import numpy as np
 
 from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
-from egograph.backend.layer import LayerUpdate, ObjectLayer
+from egograph.backend.layer import Fold, LayerUpdate, ObjectLayer
 from egograph.config import Config
 from egograph.geometry import is_valid_pose
 from egograph.observations import FrameResult, ObjectEstimate
@@ -76,6 +77,13 @@ class OnlineEstimator:
     reported as its key's shape (:meth:`ObjectLayer.shaped`);
     :attr:`estimates` always holds the whole map. Covariances are iSAM2
     marginals of the keys with new factors (cached otherwise).
+
+    With ``backend.online_bounded`` (the default) the graph stays the size of
+    the map (:class:`ObjectLayer` ``bounded``): a landmark's combined prior
+    replaces its previous one, and an object's retired past leaves iSAM2, both
+    through ``ISAM2.update(..., removeFactorIndices)``; iSAM2 drops variables
+    left without factors. :attr:`live` maps iSAM2's factor slots to the
+    records they hold (what a rebuild after a fault re-adds).
     """
 
     mode = "online"
@@ -83,9 +91,13 @@ class OnlineEstimator:
     def __init__(self, cfg: Config, keep_raw: bool = False) -> None:
         self.cfg = cfg
         self.keys = OBJECT_KEYS
-        self.layer = ObjectLayer(cfg.backend, object_symbol="l", motion_symbol="o", camera_key=None, keep_raw=keep_raw)
+        self.layer = ObjectLayer(cfg.backend, object_symbol="l", motion_symbol="o", camera_key=None, keep_raw=keep_raw,
+                                 bounded=bool(cfg.backend.online_bounded) and not keep_raw)
         self.isam = gtsam.ISAM2(isam2_params(cfg))
-        self.records: list[FactorRecord] = []
+        self.live: dict[int, FactorRecord] = {}  # iSAM2 factor index -> record, in insertion order
+        self._slot: dict[int, int] = {}  # id(record) -> its index in iSAM2
+        self._folds: dict[int, Fold] = {}  # id(new combined prior) -> its fold (this update)
+        self.added: Counter = Counter()  # factors added over the run, per kind
         self.cams = CameraTrack()
         self.estimates: dict[int, ObjectEstimate] = {}
         self._cov: dict[int, np.ndarray] = {}
@@ -101,13 +113,25 @@ class OnlineEstimator:
         up = self.layer.add_frame(result, None, None, T_world_camera=T_wc)
         return self._commit(t, up)
 
+    @property
+    def records(self) -> list[FactorRecord]:
+        """The factors the graph holds now, in the order they were added."""
+        return list(self.live.values())
+
     def _commit(self, t: int, up: LayerUpdate) -> dict[int, ObjectEstimate]:
+        if up.retired:
+            self._remove_keys(t, up.retired)
         if up.records:
+            self._folds = {id(f.new): f for f in up.folds}
             accepted, dropped = guarded_update(
                 t, up.records, up.new_keys, lambda k: self.layer.poses[k], self._apply, self._rebuild,
                 self.layer.kernel, self.faults, self.keys.track_of,
             )
-            self.records.extend(accepted)
+            self._folds = {}
+            self.added.update(r.kind for r in accepted)
+            if dropped:
+                ok = {id(r) for r in accepted}
+                self.layer.reject([r for r in up.records if id(r) not in ok], up.folds)
             for j in dropped:
                 if j is not None:
                     self.layer.rollback(j, self._exists)
@@ -115,11 +139,40 @@ class OnlineEstimator:
                 self.layer.forget([k for k in up.new_keys if not self._exists(k)])
         return self._read(up)
 
-    def _apply(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        self.isam.update(graph, values)
+    def _apply(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, pending: list[FactorRecord]) -> None:
+        """One iSAM2 update with ``pending``'s factors, removing the priors they supersede."""
+        folds = [self._folds[id(r)] for r in pending if id(r) in self._folds]
+        old = [o for f in folds for o in (f.old, f.summary) if o is not None]
+        remove = [self._slot[id(o)] for o in old if id(o) in self._slot]
+        res = self.isam.update(graph, values, remove)
         for k in values.keys():
             if not np.all(np.isfinite(self.isam.calculateEstimatePose3(k).matrix())):
                 raise RuntimeError(f"non-finite estimate near variable {k}")
+        for i in remove:
+            del self._slot[id(self.live.pop(i))]
+        self._register(pending, res)
+
+    def _register(self, recs: list[FactorRecord], res) -> None:
+        for r, i in zip(recs, res.getNewFactorsIndices(), strict=True):
+            self.live[int(i)] = r
+            self._slot[id(r)] = int(i)
+
+    def _remove_keys(self, t: int, keys: set[int]) -> None:
+        """Take every factor on ``keys`` (retired by the layer) out of iSAM2."""
+        idx = [i for i, r in self.live.items() if any(k in keys for k in r.keys)]
+        for i in idx:
+            del self._slot[id(self.live.pop(i))]
+        for k in keys:
+            self._cov.pop(k, None)
+        if not idx:
+            return
+        try:
+            self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), idx)
+        except RuntimeError as e:
+            msg = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            log.error("frame %d: removing %d retired factors failed (%s): rebuilding the graph", t, len(idx), msg)
+            self.faults.solver.append((t, msg))
+            self._rebuild()
 
     def _exists(self, key: int) -> bool:
         return bool(self.isam.valueExists(key))
@@ -127,16 +180,18 @@ class OnlineEstimator:
     def _rebuild(self) -> None:
         """A fresh iSAM2 from the accepted factors, at the last good estimates."""
         self.isam = gtsam.ISAM2(isam2_params(self.cfg))
+        recs = list(self.live.values())
+        self.live, self._slot = {}, {}
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         keys = set()
-        for rec in self.records:
+        for rec in recs:
             graph.add(to_factor(rec, self.layer.kernel))
             keys.update(rec.keys)
-        for k in keys:
+        for k in sorted(keys):
             values.insert(k, gtsam.Pose3(self.layer.poses[k]))
         self.layer.inserted = set(keys)
         if graph.size():
-            self.isam.update(graph, values)
+            self._register(recs, self.isam.update(graph, values))
 
     def _read(self, up: LayerUpdate) -> dict[int, ObjectEstimate]:
         tracks = {self.layer.resolve(j) for j in up.observed_tracks}
@@ -195,8 +250,9 @@ class OnlineEstimator:
         return FinalEstimate(objects=objects, cameras=self.cams.array(), per_frame=None, stats=self.stats())
 
     def stats(self) -> dict:
-        s = graph_summary(self.records)
+        s = graph_summary(self.records)  # the graph now
         s.update(
+            factors_added=dict(self.added),
             mode=self.mode,
             observations=self.layer.n_observations,
             dropped_observations=len(self.layer.dropped),

@@ -112,7 +112,7 @@ class OnlineSlamEstimator:
         leaving = [k for k, s in self.ts.items() if s < t - self.lag and k not in touched]
         leaving_state = self._leaving_state(leaving)
 
-        def apply(graph, values):
+        def apply(graph, values, _pending):
             stamps = {k: float(t) for k in graph.keyVector()}
             self.smoother.update(graph, values, stamps)
             T = self.smoother.calculateEstimatePose3(X).matrix()
