@@ -12,6 +12,7 @@ from egograph.tracking.merging import (
     merge_tracks,
     shared_voxel_counts,
 )
+from egograph.tracking.frameset import FrameSet
 from egograph.tracking.track import Track
 from egograph.tracking.voxels import bounded_downsample, pack_cells, unpack_keys, voxel_downsample, voxel_keys
 
@@ -73,7 +74,7 @@ def _track(tid, cells, frames, size=0.01):
     P = cells_to_points(cells, size)
     d = Detection(mask_id=tid, pixel_count=len(P), bbox_2d=(0, 0, 1, 1), points=P, box=box_pca(P))
     t = Track(tid, d, frames[0], voxel_size=size, max_points=100000)
-    t.seen_frames = set(frames)
+    t.seen_frames = FrameSet(frames)
     return t
 
 

@@ -7,6 +7,7 @@ import numpy as np
 from egograph.frontend.boxes import box_pca, canonicalize_box, gravity_aligned_canonical
 from egograph.observations import Detection, Merge, ObjectEstimate, TrackState, TrackSummary
 from egograph.tracking.chamfer import SampledCloud
+from egograph.tracking.frameset import FrameSet
 from egograph.tracking.voxels import bounded_downsample, voxel_keys
 from egograph.types import OrientedBox
 
@@ -62,7 +63,7 @@ class Track:
         self.min_extent = float(min_extent)
         self.first_seen = int(frame_index)
         self.last_seen = int(frame_index)
-        self.seen_frames: set[int] = {int(frame_index)}
+        self.seen_frames = FrameSet([int(frame_index)])  # intervals: a long run's tracker stays small
         self.num_updates = 1
         self.embedding: np.ndarray | None = blend_embedding(None, detection.embedding, 1.0)
         self.mask_id_counts: dict[int, int] = {}
