@@ -3,9 +3,11 @@
 variant, with AP/F1 @[.05:.05:.50] and held-object id survival.
 
     python -m egograph.sparse.ablation --out /tmp/sparse-ablation [--frames 400] [--size 320x240]
+        [--sequences kitchen-handling] [--seeds 0,1,2] [--interactions N]
 
-(``configs/bench/sparse.toml`` runs the same rows through ``egograph bench``;
-this script adds the survival counts and more interactions per sequence.)
+(``configs/bench/sparse.toml`` runs the same rows through ``egograph bench``, one
+seed per sequence; this script runs more seeds and prints the survival counts
+summed over them.)
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ VARIANTS = {
     "sparse-no-dynamics": ("configs/sparse.toml", {"sparse.dynamics": False, "sparse.anchoring": False}),
     "dense": ("configs/dense.toml", {"pipeline.mode": "heuristic"}),
 }
-SEQUENCES = {"apartment-noisy": 0, "kitchen-busy": 1}
+SEQUENCES = {"apartment-noisy": 0, "kitchen-busy": 1, "kitchen-handling": 0}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -34,31 +36,39 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--size", default="320x240")
-    ap.add_argument("--interactions", type=int, default=6, help="hand interactions per sequence")
+    ap.add_argument("--interactions", type=int, default=None, help="hand interactions per sequence (default: the preset's)")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--sequences", default=",".join(SEQUENCES))
+    ap.add_argument("--seeds", default=None, help="comma-separated seeds for every sequence (default: one per preset)")
     a = ap.parse_args(argv)
     W, H = (int(v) for v in a.size.lower().split("x"))
     root = Path(__file__).resolve().parents[2]
+    extra = {} if a.interactions is None else {"interactions": a.interactions}
     rows = []
+    totals: dict[str, list[int]] = {}
     for preset in a.sequences.split(","):
-        seed = SEQUENCES[preset]
-        seq = a.out / "seq" / f"{preset}-{seed}-{a.frames}"
-        if not (seq / "meta.json").is_file():
-            generate(preset, seed, seq, frames=a.frames, size=(W, H), progress=False, interactions=a.interactions)
-        for name in a.variants.split(","):
-            cfg_path, over = VARIANTS[name]
-            run = a.out / "runs" / f"{preset}-{name}"
-            s = run_sequence(seq, load_config(root / cfg_path, over), run, progress=False)
-            rep = evaluate_run(seq, run).to_dict()
-            surv = held_id_survival(seq, run)
-            row = {"sequence": preset, "variant": name, "ap": rep.get("ap"), "f1": rep.get("f1"),
-                   "tracks": s.num_objects, "fps": round(s.fps, 2), "survival": surv.to_dict()}
-            rows.append(row)
-            print(f"{preset:16s} {name:20s} AP {row['ap']:.2f}  F1 {row['f1']:.2f}  tracks {s.num_objects:4d}  "
-                  f"held ids kept {surv.survived}/{surv.evaluated} (of {surv.interactions} interactions)  "
-                  f"{s.fps:.1f} frames/s", flush=True)
-    (a.out / "ablation.json").write_text(json.dumps(rows, indent=1) + "\n")
+        seeds = [int(v) for v in a.seeds.split(",")] if a.seeds else [SEQUENCES.get(preset, 0)]
+        for seed in seeds:
+            seq = a.out / "seq" / f"{preset}-{seed}-{a.frames}-{W}x{H}"
+            if not (seq / "meta.json").is_file():
+                generate(preset, seed, seq, frames=a.frames, size=(W, H), progress=False, **extra)
+            for name in a.variants.split(","):
+                cfg_path, over = VARIANTS[name]
+                run = a.out / "runs" / f"{preset}-{seed}-{name}"
+                s = run_sequence(seq, load_config(root / cfg_path, over), run, progress=False)
+                rep = evaluate_run(seq, run).to_dict()
+                surv = held_id_survival(seq, run)
+                t = totals.setdefault(name, [0, 0, 0])
+                t[0], t[1], t[2] = t[0] + surv.survived, t[1] + surv.evaluated, t[2] + surv.interactions
+                row = {"sequence": preset, "seed": seed, "variant": name, "ap": rep.get("ap"), "f1": rep.get("f1"),
+                       "tracks": s.num_objects, "fps": round(s.fps, 2), "survival": surv.to_dict()}
+                rows.append(row)
+                print(f"{preset:16s} seed {seed:2d} {name:20s} AP {row['ap']:.2f}  F1 {row['f1']:.2f}  tracks {s.num_objects:4d}  "
+                      f"held ids kept {surv.survived}/{surv.evaluated} (of {surv.interactions} interactions)  "
+                      f"{s.fps:.1f} frames/s", flush=True)
+    for name, (kept, ev, n) in totals.items():
+        print(f"total {name:20s} held ids kept {kept}/{ev} (of {n} interactions)")
+    (a.out / "ablation.json").write_text(json.dumps({"rows": rows, "totals": totals}, indent=1) + "\n")
 
 
 if __name__ == "__main__":

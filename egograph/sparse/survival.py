@@ -33,7 +33,7 @@ class SurvivalCounts:
                 "details": self.details}
 
 
-def _track_of(frames: np.ndarray, row_start: np.ndarray, ids: np.ndarray, vis_g: np.ndarray, positions) -> int | None:
+def _track_of(row_start: np.ndarray, ids: np.ndarray, vis_g: np.ndarray, positions) -> int | None:
     for p in positions:
         s = slice(int(row_start[p]), int(row_start[p + 1]))
         hit = np.flatnonzero(vis_g[s])
@@ -42,7 +42,32 @@ def _track_of(frames: np.ndarray, row_start: np.ndarray, ids: np.ndarray, vis_g:
     return None
 
 
+def survival_counts(interactions, frames: np.ndarray, row_start: np.ndarray, ids: np.ndarray, gid: np.ndarray,
+                    visible: np.ndarray, window: int = 30) -> SurvivalCounts:
+    """The counting of :func:`held_id_survival` on arrays: ``frames`` (F,) the processed
+    frame indices; per frame ``f`` the rows ``row_start[f]:row_start[f + 1]`` of ``ids``
+    (track ids), ``gid`` (the GT id each track stands for, -1 for none) and ``visible``
+    (updated at that frame). ``interactions`` have ``instance_id``, ``start_frame``,
+    ``end_frame``."""
+    frames = np.asarray(frames)
+    out = SurvivalCounts(len(interactions), 0, 0)
+    for it in interactions:
+        vis_g = (np.asarray(gid) == it.instance_id) & np.asarray(visible, dtype=bool)
+        before = np.flatnonzero((frames >= it.start_frame - window) & (frames <= it.start_frame))[::-1]
+        after = np.flatnonzero((frames > it.end_frame) & (frames <= it.end_frame + window))
+        a = _track_of(row_start, ids, vis_g, before)
+        b = _track_of(row_start, ids, vis_g, after)
+        d = {"instance_id": int(it.instance_id), "start": int(it.start_frame), "end": int(it.end_frame), "before": a, "after": b}
+        if a is not None and b is not None:
+            out.evaluated += 1
+            d["survived"] = a == b
+            out.survived += int(a == b)
+        out.details.append(d)
+    return out
+
+
 def held_id_survival(seq: str | Path, run: str | Path, window: int = 30) -> SurvivalCounts:
+    """Held-object id survival of the run folder ``run`` on the sequence ``seq`` (module docstring)."""
     seq, run = Path(seq), Path(run)
     sequence = open_sequence(seq)
     gt = sequence.ground_truth()
@@ -52,18 +77,4 @@ def held_id_survival(seq: str | Path, run: str | Path, window: int = 30) -> Surv
     rt = load_run_tracks(run / "tracks.jsonl")
     col = gt_columns(rt.mask_ids, ga.ids, load_mask_id_map(seq))
     gid = np.where(col >= 0, ga.ids[np.clip(col, 0, None)], -1)
-    frames = rt.frames
-    out = SurvivalCounts(len(gt.interactions), 0, 0)
-    for it in gt.interactions:
-        vis_g = (gid == it.instance_id) & rt.visible
-        before = np.flatnonzero((frames >= it.start_frame - window) & (frames <= it.start_frame))[::-1]
-        after = np.flatnonzero((frames > it.end_frame) & (frames <= it.end_frame + window))
-        a = _track_of(frames, rt.row_start, rt.ids, vis_g, before)
-        b = _track_of(frames, rt.row_start, rt.ids, vis_g, after)
-        d = {"instance_id": it.instance_id, "start": it.start_frame, "end": it.end_frame, "before": a, "after": b}
-        if a is not None and b is not None:
-            out.evaluated += 1
-            d["survived"] = a == b
-            out.survived += int(a == b)
-        out.details.append(d)
-    return out
+    return survival_counts(gt.interactions, rt.frames, rt.row_start, rt.ids, gid, rt.visible, window)
