@@ -97,3 +97,35 @@ def test_fuse_priors_is_the_information_sum():
     np.testing.assert_allclose(f.measurement[:3, 3], allT[:3, 3], atol=1e-12)
     np.testing.assert_allclose(f.sigmas, pose_sigmas(allt, allr), rtol=1e-12)
     assert f.weight == 6 and f.keys == (7,) and f.frame == 5
+
+
+def test_a_fault_during_a_fold_leaves_a_consistent_graph():
+    """The solver rejects the update that folds a summary (a GTSAM fault): the
+    layer keeps the old combined prior and window, those stay in iSAM2, and
+    later folds replace them as usual."""
+    pb = make_problem(n_frames=200, n_static=4, n_moving=0, obs_per_frame=4, seed=7)
+    cfg = Config()
+    est = make_estimator("online", cfg)
+    real = est._apply
+    faults = []
+
+    def apply(graph, values, pending):
+        if not faults and any(r.kind == "object_prior" and not r.robust for r in pending):
+            faults.append([r.track for r in pending])
+            raise RuntimeError("injected fault")
+        return real(graph, values, pending)
+
+    est._apply = apply
+    for r in pb.results:
+        est.update(r)
+        live = {id(x) for x in est.live.values()}
+        for tr in est.layer.tracks.values():  # the layer's view of each segment's priors is in the graph
+            assert all(id(x) in live for x in tr.window) and (tr.base is None or id(tr.base) in live)
+    assert faults and est.stats()["solver_faults"] == 1
+    fin = est.finalize()
+    seen = {o.track_id for r in pb.results for o in r.observations}
+    assert set(fin.objects) == seen and len(seen) >= 2
+    for j, e in fin.objects.items():
+        assert np.linalg.norm(e.T_world_object[:3, 3] - pb.T_world_object_true[j][-1][:3, 3]) < 0.02
+    priors = Counter(r.keys[0] for r in est.records if r.kind == "object_prior")
+    assert max(priors.values()) <= cfg.backend.online_prior_window + 1
