@@ -12,14 +12,17 @@ from egograph.sparse.config import SparseConfig, resolve_up, sparse_config
 from egograph.sparse.lifting import (
     GeometricBoxLifter,
     OnnxBoxLifter,
+    amodal_depth_completion,
     depth_inliers,
     fit_gravity_box,
+    footprint_yaw,
     lift_confidence,
     project_points,
+    prompt_extent_floor,
     select_prompt_points,
 )
 from egograph.sparse.segment import mask_prompts, near_border
-from egograph.types import CameraIntrinsics
+from egograph.types import CameraIntrinsics, OrientedBox
 
 K = CameraIntrinsics(fx=100.0, fy=100.0, cx=50.0, cy=40.0, width=100, height=80)
 
@@ -128,8 +131,12 @@ def test_geometric_lifter_on_a_known_box():
     # every object point kept, the background behind it rejected
     assert len(lb.points) == 200 and lb.num_selected > 200
     assert np.allclose(lb.box.rotation[:, 2], up)
-    # one visible face only: the centre is on that face, within half the hidden depth of the truth
-    assert np.linalg.norm(lb.box.center - c) < 0.11
+    # one visible face only (a camera-facing sheet): completed to the prior depth 0.75 x 0.3 m = 0.225 m
+    # (truth 0.2 m), so the centre is ~1 cm off instead of half the hidden depth (10 cm) without completion
+    assert np.linalg.norm(lb.box.center - c) < 0.03
+    (flat,) = GeometricBoxLifter(SparseConfig(prompt_extent=False, min_extent_m=0.001, amodal_completion=False), up).lift(
+        None, K, np.eye(4), P, np.array([[x0, y0, x1, y1]]))
+    assert np.linalg.norm(flat.box.center - c) > 0.08
     assert lb.confidence > 0.5
     # fewer points in the prompt: lower confidence
     (lb2,) = lifter.lift(None, K, np.eye(4), np.vstack([P[:12], P[200:]]), np.array([[x0, y0, x1, y1]]))
@@ -137,6 +144,152 @@ def test_geometric_lifter_on_a_known_box():
     # fewer than min_points: no box
     (none,) = GeometricBoxLifter(SparseConfig(min_points=5), up).lift(None, K, np.eye(4), P[:3], np.array([[x0, y0, x1, y1]]))
     assert none is None
+
+
+def _yaw_z(a: float) -> np.ndarray:
+    return np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+
+
+def _look_at(cam: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """T_world_camera of an OpenCV camera at ``cam`` looking at ``target``, world z up."""
+    zc = (target - cam) / np.linalg.norm(target - cam)
+    xc = np.cross(zc, [0.0, 0.0, 1.0])
+    xc /= np.linalg.norm(xc)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([xc, np.cross(zc, xc), zc], axis=1)
+    T[:3, 3] = cam
+    return T
+
+
+def _box_faces(e, R, c, faces, n, rng, noise=0.003):
+    """``n`` points on each named face (``"-y"``, ``"+x"``, ``"+z"`` ...) of the box (e, R, c), with noise."""
+    out = []
+    for f in faces:
+        ax, sgn = "xyz".index(f[1]), (1.0 if f[0] == "+" else -1.0)
+        loc = rng.uniform(-0.5, 0.5, (n, 3))
+        loc[:, ax] = 0.5 * sgn
+        out.append((loc * e) @ R.T + c)
+    P = np.vstack(out)
+    return P + noise * rng.standard_normal(P.shape)
+
+
+KA = CameraIntrinsics(fx=400.0, fy=400.0, cx=319.5, cy=239.5, width=640, height=480)
+
+
+def _sheet_scene(faces, seed=0):
+    """A 1 m (x) x 0.5 m (y) x 0.8 m (z) box yawed 25 deg on the floor 3 m away, a camera at 1.5 m
+    height looking at it from its -y side (pitched down ~15 deg); points on ``faces``."""
+    rng = np.random.default_rng(seed)
+    e, R = np.array([1.0, 0.5, 0.8]), _yaw_z(np.deg2rad(25.0))
+    c = np.array([0.0, 0.0, 0.4])
+    cam = c - 3.0 * R[:, 1] + np.array([0.4, 0.0, 1.1])
+    T = _look_at(cam, c)
+    P = _box_faces(e, R, c, faces, 300, rng)
+    uv, z = project_points(P, T, KA.K)
+    assert np.all(z > 0) and np.all((uv >= 0) & (uv < [640, 480]))
+    b2d = np.array([[*np.floor(uv.min(0)).astype(int), *(np.floor(uv.max(0) + 0.5).astype(int) + 1)]])
+    return P, T, b2d, c, e, R
+
+
+def test_amodal_completion_of_a_one_face_sheet():
+    # only the face towards the camera (1 x 0.8 m) is covered: the box is completed backwards to the prior
+    # depth min(0.75 x 1 m, 0.6 m) = 0.6 m (truth 0.5 m), so its centre is 5 cm behind the true one
+    P, T, b2d, c, e, R = _sheet_scene(["-y"])
+    sc = SparseConfig()
+    (lb,) = GeometricBoxLifter(sc, np.array([0, 0, 1.0])).lift(None, KA, T, P, b2d)
+    (raw,) = GeometricBoxLifter(SparseConfig(amodal_completion=False), np.array([0, 0, 1.0])).lift(None, KA, T, P, b2d)
+    assert np.linalg.norm(raw.box.center - c) > 0.2  # without: on the visible face, half the 0.5 m depth off
+    err = lb.box.center - c
+    assert np.linalg.norm(err) < 0.06
+    assert abs(err @ R[:, 1] - 0.05) < 0.015  # the 5 cm are along the depth, behind (+- the sheet's noise)
+    assert abs(err @ R[:, 0]) < 0.01 and abs(err[2]) < 0.01
+    k = int(np.argmax(np.abs(lb.box.rotation[:, :2].T @ R[:, 1])))
+    assert np.isclose(lb.box.extent[k], sc.amodal_depth_max_m)
+    # the visible face stays where the points are: the near face is the sheet's plane
+    near = (lb.box.center - c) @ R[:, 1] - lb.box.extent[k] / 2
+    assert abs(near - (-0.25)) < 0.015
+    assert np.isclose(lb.confidence, sc.amodal_confidence_scale * raw.confidence)
+    # the same sheet with a 0.3 m wide face gets 0.75 x 0.3 m = 0.225 m (ratio of the visible width)
+    Rb = np.asarray(raw.box.rotation)
+    narrow = OrientedBox(center=raw.box.center, rotation=Rb, extent=np.where(np.arange(3) == k, 0.01, [0.3, 0.3, 0.8]))
+    pts = narrow.center + (np.random.default_rng(2).uniform(-0.5, 0.5, (200, 3)) * narrow.extent) @ Rb.T
+    done, ok = amodal_depth_completion(narrow, pts, T[:3, 3], np.array([0, 0, 1.0]))
+    assert ok and np.isclose(done.extent[k], 0.225)
+
+
+def test_amodal_completion_leaves_observed_boxes_alone():
+    up = np.array([0, 0, 1.0])
+    # front and side faces (and top) seen: the footprint has its depth, nothing is completed
+    for faces in (["-y", "+x"], ["-y", "+z"], ["-y", "+x", "+z"]):
+        P, T, b2d, c, e, R = _sheet_scene(faces)
+        (lb,) = GeometricBoxLifter(SparseConfig(), up).lift(None, KA, T, P, b2d)
+        (raw,) = GeometricBoxLifter(SparseConfig(amodal_completion=False), up).lift(None, KA, T, P, b2d)
+        assert np.allclose(lb.box.center, raw.box.center) and np.allclose(lb.box.extent, raw.box.extent)
+        assert lb.confidence == raw.confidence
+        assert np.linalg.norm(lb.box.center - c) < 0.05
+    rng = np.random.default_rng(3)
+    cam = np.array([0.0, -2.0, 1.5])
+    # a board lying flat (0.4 x 0.3 x 0.02) seen from above: no height, not a sheet
+    board = np.c_[rng.uniform(-0.2, 0.2, 200), rng.uniform(-0.15, 0.15, 200), rng.uniform(0.9, 0.92, 200)]
+    b = fit_gravity_box(board, up)
+    assert amodal_depth_completion(b, board, cam, up)[1] is False
+    # a stick across the view (diagonal in the image plane): it covers a line of the face, not an area
+    t = rng.uniform(-0.5, 0.5, 200)
+    stick = np.c_[0.3 * t, 0.002 * rng.standard_normal(200), 1.0 + 0.3 * t]
+    assert amodal_depth_completion(fit_gravity_box(stick, up), stick, cam, up)[1] is False
+    # the flat sheet itself is completed
+    sheet = np.c_[rng.uniform(-0.5, 0.5, 200), 0.002 * rng.standard_normal(200), rng.uniform(0.6, 1.4, 200)]
+    assert amodal_depth_completion(fit_gravity_box(sheet, up), sheet, cam, up)[1] is True
+
+
+def test_footprint_yaw_of_an_l_shaped_footprint():
+    # a fridge seen on two faces: the L's legs (0.7 m and 0.74 m), yawed 40 deg; the minimum-area
+    # rectangle has a twin of equal area along the hypotenuse, the closeness criterion does not
+    rng = np.random.default_rng(4)
+    a = np.deg2rad(40.0)
+    e1, e2 = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+    leg1 = rng.uniform(0, 0.7, 150)[:, None] * e1
+    leg2 = rng.uniform(0, 0.74, 150)[:, None] * e2
+    xy = np.vstack([leg1, leg2]) + 0.004 * rng.standard_normal((300, 2)) + [1.0, -2.0]
+    yaw = footprint_yaw(xy)
+    assert abs(np.rad2deg(yaw) - 40.0) < 1.0
+    P = np.c_[xy, rng.uniform(0.0, 1.5, 300)]
+    box = fit_gravity_box(P, np.array([0, 0, 1.0]))
+    assert np.allclose(sorted(box.extent[:2]), [0.7, 0.74], atol=0.02)
+
+
+def test_depth_inliers_cluster_keeps_a_slanted_surface():
+    # a surface seen at a slant spans 2.2 .. 2.65 m of depth; the background behind the mask edge is at 3.5 m
+    rng = np.random.default_rng(5)
+    surf = np.sort(rng.uniform(2.2, 2.65, 80))
+    z = np.concatenate([surf, 3.5 + 0.01 * rng.standard_normal(15)])
+    mode = depth_inliers(z, "mode")
+    clus = depth_inliers(z, "cluster", gap_m=0.1)
+    assert not mode[80:].any() and not clus[80:].any()
+    assert clus[:80].all() and mode[:80].sum() < 70  # the band alone cuts the surface
+    assert np.all(clus | ~mode)  # a superset of the mode band
+    # a gap wider than gap_m splits: a second surface 0.3 m behind is dropped
+    z2 = np.concatenate([2.0 + 0.01 * rng.standard_normal(30), 2.3 + 0.01 * rng.standard_normal(10)])
+    k2 = depth_inliers(z2, "cluster", gap_m=0.1)
+    assert k2[:30].all() and not k2[30:].any()
+
+
+def test_prompt_extent_floor_grows_to_cover_the_prompt_only():
+    up = np.array([0, 0, 1.0])
+    P, T, b2d, c, e, R = _sheet_scene(["-y"])
+    # points on the middle third of the face only: the box grows until it projects onto the whole prompt
+    face = (P - c) @ R
+    mid = P[np.abs(face[:, 0]) < 1 / 6]
+    b = fit_gravity_box(mid, up)
+    g = prompt_extent_floor(b, b2d[0], 3.0, KA.K, T, up)
+    uv, _ = project_points(g.corners(), T, KA.K)
+    width = b2d[0, 2] - b2d[0, 0]  # whole pixels: x0 - 1/2 .. x1 - 1/2
+    assert width <= np.ptp(uv[:, 0]) <= 1.05 * width  # the ladder's step is 8^(1/63) = 1.034
+    assert g.extent[2] >= b.extent[2]
+    # a box whose points cover the whole face projects onto the prompt already: unchanged
+    full = fit_gravity_box(P, up)
+    same = prompt_extent_floor(full, b2d[0], 3.0, KA.K, T, up)
+    assert np.allclose(same.extent, full.extent) and np.allclose(same.center, full.center)
 
 
 def test_prompts_from_masks_and_border():

@@ -34,14 +34,22 @@ class SparseConfig:
     point_window_frames: int = 30  # sparse points of this many latest frames are pooled (a SLAM map's recent points)
     dynamic_current_points: bool = True  # dynamic prompts use only this frame's points
     min_depth_m: float = 0.05
-    outlier_method: str = "mode"  # "mode" (depth-histogram mode, then MAD) | "mad" (MAD around the median)
+    outlier_method: str = "cluster"  # "cluster" (mode band + the depths connected to it) | "mode" (depth-histogram mode, then MAD) | "mad" (MAD around the median)
     outlier_k: float = 3.0  # keep |z - z_ref| <= k * 1.4826 * MAD
-    depth_bin_m: float = 0.05  # histogram bin of the "mode" method
+    depth_bin_m: float = 0.05  # histogram bin of the "mode" and "cluster" methods
     min_sigma_m: float = 0.01  # floor on the robust depth sigma
+    depth_gap_m: float = 0.1  # "cluster": consecutive sorted depths closer than this are one surface
     height_quantile: float = 0.0  # trim this quantile at each end of the vertical span
     min_extent_m: float = 0.02  # floor on box sides (a handful of points span almost nothing)
-    prompt_extent: bool = True  # sides at least the 2D box's width at the object's depth
+    prompt_extent: bool = True  # grow the box until its projection covers the 2D prompt
     min_points: int = 3  # fewer inlier points: no box
+    amodal_completion: bool = True  # one-face (camera-facing sheet) point sets: grow the box backwards to a prior depth
+    amodal_min_points: int = 10  # fewer inliers: too few to call the points a planar sheet
+    amodal_sheet_ratio: float = 0.25  # a sheet: points' sd along the view axis < this x their smaller principal sd on the face
+    amodal_depth_ratio: float = 0.75  # prior depth = this x visible width (median depth/width of common furniture)
+    amodal_depth_min_m: float = 0.05  # floor on the prior depth
+    amodal_depth_max_m: float = 0.6  # cap on the prior depth (standard cabinet / wardrobe / appliance depth)
+    amodal_confidence_scale: float = 0.8  # completed boxes' confidence is multiplied by this
     confidence_n0: float = 8.0  # c_n = 1 - exp(-n / n0)
     min_confidence: float = 0.3  # boxes below this are discarded
     # --- interaction-guided dynamics
@@ -82,7 +90,7 @@ def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:
 _CHOICES = {
     "segmenter": ("sequence",),
     "lifter": ("geometric", "onnx"),
-    "outlier_method": ("mode", "mad"),
+    "outlier_method": ("cluster", "mode", "mad"),
     "hand_source": ("masks", "mps"),
     "propagator": ("lk", "sam2"),
     "chamfer_on": ("corners", "points"),
@@ -104,10 +112,13 @@ def sparse_config(cfg: Config | dict | None) -> SparseConfig:
         v = getattr(sc, key)
         if v not in allowed:
             raise ConfigError(f"[sparse] {key} must be one of {', '.join(allowed)}, got {v!r}")
-    for key in ("hand_exclude_overlap", "dynamic_overlap", "anchor_overlap", "dynamic_max_area_fraction", "min_confidence"):
+    for key in ("hand_exclude_overlap", "dynamic_overlap", "anchor_overlap", "dynamic_max_area_fraction", "min_confidence",
+                "amodal_confidence_scale"):
         v = getattr(sc, key)
         if not 0.0 <= v <= 1.0:
             raise ConfigError(f"[sparse] {key} must lie in [0, 1], got {v}")
+    if sc.amodal_sheet_ratio <= 0 or sc.amodal_depth_ratio <= 0 or not 0 <= sc.amodal_depth_min_m <= sc.amodal_depth_max_m:
+        raise ConfigError("[sparse] amodal_sheet_ratio > 0, amodal_depth_ratio > 0 and 0 <= amodal_depth_min_m <= amodal_depth_max_m are required")
     if sc.anchor_frames < 0 or sc.point_window_frames < 1 or sc.min_points < 1:
         raise ConfigError("[sparse] anchor_frames >= 0, point_window_frames >= 1 and min_points >= 1 are required")
     resolve_up(sc.up_axis)

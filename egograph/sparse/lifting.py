@@ -8,10 +8,15 @@ calibration, the pose and sparse world points. egograph's default,
    and keep those inside the prompt's 2D box and mask (:func:`select_prompt_points`);
 2. reject outliers on the camera depth ``z`` (:func:`depth_inliers`): the
    depth-histogram mode picks the object's surface among background points that
-   leak through the mask edge, then a MAD band around its median keeps it;
+   leak through the mask edge, then a MAD band around its median keeps it
+   (``cluster``, the default: extended to the depths connected to the band, so
+   a surface seen at a slant is kept whole);
 3. fit a gravity-aligned box (:func:`fit_gravity_box`): yaw from the
-   minimum-area rectangle of the points' footprint on the ground plane
-   (``cv2.minAreaRect``), height from their vertical span;
+   rectangle whose sides the points' footprint on the ground plane lies on
+   (:func:`footprint_yaw`), height from their vertical span; grow it until it
+   projects onto the whole prompt (:func:`prompt_extent_floor`) and, when the
+   points are a camera-facing sheet, complete its hidden depth
+   (:func:`amodal_depth_completion`);
 4. score it (:func:`lift_confidence`) from the number of inliers, the inlier
    ratio and how much of the prompt the points cover.
 
@@ -105,7 +110,7 @@ def select_prompt_points(
 
 
 def depth_inliers(
-    z: np.ndarray, method: str = "mode", k: float = 3.0, bin_m: float = 0.05, min_sigma: float = 0.01
+    z: np.ndarray, method: str = "mode", k: float = 3.0, bin_m: float = 0.05, min_sigma: float = 0.01, gap_m: float = 0.1
 ) -> np.ndarray:
     """Robust outlier rejection on depths ``z`` (n,): a boolean inlier mask.
 
@@ -115,24 +120,40 @@ def depth_inliers(
     it); the MAD band is then taken around the median of the points within one
     bin of it. Points leaking from the background behind a mask edge form
     their own histogram mode and are dropped, even when they are many.
+    ``cluster``: the ``mode`` band, extended to every depth connected to it
+    through gaps of at most ``gap_m`` between consecutive sorted depths (1D
+    single linkage). A large surface seen at a slant (a cabinet front seen from
+    above spans tens of cm of depth) is kept whole, where the band alone, whose
+    width the mode core bounds at ``2 k`` bin-widths or so, cuts it; a
+    background cluster separated by a gap is still dropped. The inliers are a
+    superset of ``mode``'s.
     """
     z = np.asarray(z, dtype=np.float64)
     if len(z) == 0:
         return np.zeros(0, dtype=bool)
-    if method == "mode" and len(z) >= 3:
+    if method in ("mode", "cluster") and len(z) >= 3:
         lo = float(z.min())
         nb = int(np.floor((float(z.max()) - lo) / bin_m)) + 1
         counts = np.bincount(np.minimum(((z - lo) / bin_m).astype(np.int64), nb - 1), minlength=nb)
         b = int(np.argmax(counts))  # first maximum = nearest
         centre = lo + (b + 0.5) * bin_m
         core = z[np.abs(z - centre) <= 1.5 * bin_m]
-    elif method in ("mode", "mad"):
+    elif method in ("mode", "mad", "cluster"):
         core = z
     else:
         raise ValueError(f"unknown outlier method {method!r}")
     med = float(np.median(core))
     sigma = max(MAD_TO_SIGMA * float(np.median(np.abs(core - med))), float(min_sigma))
-    return np.abs(z - med) <= k * sigma
+    band = np.abs(z - med) <= k * sigma
+    if method != "cluster" or not band.any():
+        return band
+    order = np.argsort(z, kind="stable")
+    zs = z[order]
+    label = np.concatenate([[0], np.cumsum(np.diff(zs) > gap_m)])  # connected runs of sorted depths
+    lb = label[band[order]]
+    keep = np.empty(len(z), dtype=bool)
+    keep[order] = (label >= lb.min()) & (label <= lb.max())
+    return keep
 
 
 def up_basis(up: np.ndarray) -> np.ndarray:
@@ -145,25 +166,59 @@ def up_basis(up: np.ndarray) -> np.ndarray:
     return np.stack([x, np.cross(u, x), u], axis=1)
 
 
+def footprint_yaw(xy: np.ndarray) -> float:
+    """Yaw (radians, in ``[0, pi/2)``) of the rectangle that best explains a
+    footprint ``xy`` (n, 2) whose points lie on a box's vertical faces.
+
+    The candidates are the directions of the edges of the points' convex hull
+    (the minimum-area rectangle, ``cv2.minAreaRect``, is one of them: rotating
+    calipers); for each, the points' bounding rectangle at that yaw is formed
+    and the mean distance of the points to its nearest side is the cost
+    (the "closeness" criterion of L-shape fitting); the cheapest wins. Where
+    two faces are seen (an L-shaped footprint: a fridge's door and side), the
+    minimum area cannot tell the L's legs from its hypotenuse -- a right
+    triangle's two rectangles have the same area -- but only the legs put every
+    point on a side. One vectorised pass over (hull edges x points)."""
+    P = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    hull = cv2.convexHull(P.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    if len(hull) < 3:
+        d = hull[-1] - hull[0] if len(hull) == 2 else np.array([1.0, 0.0])
+        return float(np.mod(np.arctan2(d[1], d[0]), np.pi / 2))
+    d = np.roll(hull, -1, axis=0) - hull
+    d = d[np.linalg.norm(d, axis=1) > 1e-9]
+    ang = np.unique(np.round(np.mod(np.arctan2(d[:, 1], d[:, 0]), np.pi / 2), 12))
+    ca, sa = np.cos(ang), np.sin(ang)
+    x = P[None, :, 0] * ca[:, None] + P[None, :, 1] * sa[:, None]  # (A, n) along e1
+    y = -P[None, :, 0] * sa[:, None] + P[None, :, 1] * ca[:, None]  # along e2
+    dx = np.minimum(x - x.min(axis=1, keepdims=True), x.max(axis=1, keepdims=True) - x)
+    dy = np.minimum(y - y.min(axis=1, keepdims=True), y.max(axis=1, keepdims=True) - y)
+    cost = np.minimum(dx, dy).mean(axis=1)
+    return float(ang[int(np.argmin(cost))])
+
+
 def fit_gravity_box(
     points: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0]), height_quantile: float = 0.0, min_extent: float = 0.02
 ) -> OrientedBox:
     """A gravity-aligned box around ``points`` (n, 3): its third axis is ``up``;
-    the yaw and the two horizontal sides are those of the minimum-area
-    rectangle of the points' footprint on the plane normal to ``up``
-    (``cv2.minAreaRect``), the height spans the ``[q, 1 - q]`` quantiles of the
-    points along ``up``. Sides are at least ``min_extent``."""
+    the yaw is that of :func:`footprint_yaw` (the rectangle whose sides the
+    points' footprint on the plane normal to ``up`` lies on), the two
+    horizontal sides the footprint's span along it, the height spans the
+    ``[q, 1 - q]`` quantiles of the points along ``up``. Sides are at least
+    ``min_extent``."""
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
         raise ValueError(f"fit_gravity_box needs (n, 3) points with n >= 1, got shape {P.shape}")
     B = up_basis(up)
     local = P @ B  # columns: footprint x, footprint y, height
     origin = local.mean(axis=0)
-    xy = (local[:, :2] - origin[:2]).astype(np.float32)
-    (cx, cy), (w, h), ang = cv2.minAreaRect(xy.reshape(-1, 1, 2))
-    a = np.deg2rad(ang)
+    xy = local[:, :2] - origin[:2]
+    a = footprint_yaw(xy)
     e1 = np.array([np.cos(a), np.sin(a)])
     e2 = np.array([-np.sin(a), np.cos(a)])
+    s1, s2 = xy @ e1, xy @ e2
+    m1, m2 = 0.5 * (s1.min() + s1.max()), 0.5 * (s2.min() + s2.max())
+    w, h = s1.max() - s1.min(), s2.max() - s2.min()
+    cx, cy = m1 * e1 + m2 * e2
     q = float(np.clip(height_quantile, 0.0, 0.49)) if len(P) >= 10 else 0.0
     zlo, zhi = (np.quantile(local[:, 2], [q, 1.0 - q]) if q > 0 else (local[:, 2].min(), local[:, 2].max()))
     centre_local = np.array([cx + origin[0], cy + origin[1], 0.5 * (zlo + zhi)])
@@ -172,38 +227,145 @@ def fit_gravity_box(
     return OrientedBox(center=B @ centre_local, rotation=R, extent=extent)
 
 
+def _image_spans(corners: np.ndarray, T_camera_world: np.ndarray, K: np.ndarray) -> np.ndarray | None:
+    """(m, 2) pixel spans ``(u_max - u_min, v_max - v_min)`` of m boxes given by
+    their corners ``(m, 8, 3)`` (world); None when a corner is behind the camera."""
+    Pc = corners @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+    z = Pc[..., 2]
+    if np.any(z <= 1e-6):
+        return None
+    uv = np.stack([K[0, 0] * Pc[..., 0] / z, K[1, 1] * Pc[..., 1] / z], axis=-1)
+    return uv.max(axis=1) - uv.min(axis=1)
+
+
 def prompt_extent_floor(
-    box: OrientedBox, box_2d: Sequence[int], depth: float, K: np.ndarray, T_world_camera: np.ndarray, up: np.ndarray
+    box: OrientedBox,
+    box_2d: Sequence[int],
+    depth: float,
+    K: np.ndarray,
+    T_world_camera: np.ndarray,
+    up: np.ndarray,
+    max_scale: float = 8.0,
+    steps: int = 64,
 ) -> OrientedBox:
-    """Grow a gravity box fitted to a few surface points to the size the 2D
-    prompt implies: at depth ``z`` the prompt is ``w z / f_x`` wide and
-    ``h z / f_y`` high. The footprint is scaled up (never down) until its width
-    across the camera's horizontal direction reaches that width, growing away
-    from the camera (the points lie on the near face); the height is floored
-    at the prompt's height times the camera's vertical alignment with ``up``."""
+    """Grow a gravity box fitted to a few surface points until its image covers
+    the 2D prompt: the object's projection is the prompt, so a box that holds
+    the object projects onto at least the prompt's width ``x1 - x0`` and height
+    ``y1 - y0``. The box's 8 corners are projected (pinhole ``K``,
+    ``T_world_camera``) for a geometric ladder of ``steps`` scales in
+    ``[1, max_scale]`` (one vectorised projection) and the smallest scale whose
+    projection is wide enough is taken, first for the footprint (both sides
+    scaled, growing away from the camera along the horizontal viewing
+    direction: the points lie on the near face), then for the height (about
+    the centre). A box whose projection already covers the prompt -- points
+    spread over the whole object, e.g. a long object seen in depth, whose
+    perspective widens its prompt -- is left as it is. ``depth`` (the points'
+    median camera depth) is kept for the interface; the projection needs none."""
+    del depth
     x0, y0, x1, y1 = (float(v) for v in box_2d)
-    w_m = (x1 - x0) * depth / K[0, 0]
-    h_m = (y1 - y0) * depth / K[1, 1]
-    R_wc = np.asarray(T_world_camera, dtype=np.float64)[:3, :3]
+    need = np.array([x1 - x0, y1 - y0], dtype=np.float64)  # the prompt spans whole pixels: x0 - 1/2 .. x1 - 1/2
+    Twc = np.asarray(T_world_camera, dtype=np.float64)
+    Tcw = invert_pose(Twc)
     u = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    R, e = np.asarray(box.rotation), np.asarray(box.extent, dtype=np.float64).copy()
+    R, e = np.asarray(box.rotation, dtype=np.float64), np.asarray(box.extent, dtype=np.float64).copy()
     c = np.asarray(box.center, dtype=np.float64).copy()
-    x_h = R_wc[:, 0] - (R_wc[:, 0] @ u) * u  # camera x on the ground plane
-    v_h = R_wc[:, 2] - (R_wc[:, 2] @ u) * u  # viewing direction on the ground plane
-    nx, nv = np.linalg.norm(x_h), np.linalg.norm(v_h)
-    if nx > 1e-6:
-        x_h /= nx
-        across = e[0] * abs(R[:, 0] @ x_h) + e[1] * abs(R[:, 1] @ x_h)
-        if across < w_m and across > 0:
-            s = w_m / across
-            new = e[:2] * s
-            if nv > 1e-6:
-                v_h /= nv
-                grow = 0.5 * float(np.sum((new - e[:2]) * np.abs(R[:, :2].T @ v_h)))
-                c = c + grow * v_h
-            e[:2] = new
-    e[2] = max(e[2], h_m * abs(R_wc[:, 1] @ u))
+    v_h = c - Twc[:3, 3]
+    v_h = v_h - (v_h @ u) * u
+    nv = float(np.linalg.norm(v_h))
+    v_h = v_h / nv if nv > 1e-6 else np.zeros(3)
+    scales = np.geomspace(1.0, max(float(max_scale), 1.0), max(int(steps), 2))
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+
+    def corners(cs: np.ndarray, es: np.ndarray) -> np.ndarray:  # (m, 3), (m, 3) -> (m, 8, 3)
+        return cs[:, None, :] + (signs[None] * (es[:, None, :] / 2.0)) @ R.T
+
+    # footprint: both horizontal sides times s, the near face kept along the view
+    es = np.repeat(e[None], len(scales), axis=0)
+    es[:, :2] *= scales[:, None]
+    grow = 0.5 * ((es[:, :2] - e[:2]) @ np.abs(R[:, :2].T @ v_h))
+    cs = c[None] + grow[:, None] * v_h[None]
+    spans = _image_spans(corners(cs, es), Tcw, K)
+    if spans is None:
+        return OrientedBox(center=c, rotation=R.copy(), extent=e)
+    ok = np.flatnonzero(spans[:, 0] >= need[0])
+    j = int(ok[0]) if len(ok) else len(scales) - 1
+    c, e = cs[j].copy(), es[j].copy()
+    if spans[j, 1] < need[1]:  # then the height, about the centre
+        es = np.repeat(e[None], len(scales), axis=0)
+        es[:, 2] *= scales
+        spans = _image_spans(corners(np.repeat(c[None], len(scales), axis=0), es), Tcw, K)
+        if spans is not None:
+            ok = np.flatnonzero(spans[:, 1] >= need[1])
+            e = es[int(ok[0]) if len(ok) else len(scales) - 1].copy()
     return OrientedBox(center=c, rotation=R.copy(), extent=e)
+
+
+def amodal_depth_completion(
+    box: OrientedBox,
+    points: np.ndarray,
+    camera_centre: np.ndarray,
+    up: np.ndarray,
+    sheet_ratio: float = 0.25,
+    depth_ratio: float = 0.75,
+    depth_min: float = 0.05,
+    depth_max: float = 0.6,
+) -> tuple[OrientedBox, bool]:
+    """Amodal depth completion of a box whose points cover only the face towards the camera.
+
+    A point set (sparse SLAM points, depth samples) only ever covers the
+    *visible* surface. When an object is seen from one side (a cabinet's or a
+    drawer's front, a fridge door), that surface is a near-planar vertical
+    sheet facing the camera; the gravity box fitted to it
+    (:func:`fit_gravity_box`) is as thin as the sheet and its centre sits on
+    the visible face, half the hidden depth in front of the true centre. The
+    paper's learned lifter (BoxerNet, Sec. 3.2) learns the hidden extent from
+    data; this geometric lifter uses an explicit shape prior instead:
+
+    - with ``v`` the horizontal direction from ``camera_centre`` to the box
+      centre (on the plane normal to ``up``), the *depth axis* ``a_k`` is the
+      footprint axis of ``box`` most aligned with ``v``; the *face* is spanned
+      by the other footprint axis (width) and ``up`` (height);
+    - the ``points`` (n, 3) are a camera-facing sheet when their standard
+      deviation along ``a_k`` is below ``sheet_ratio`` times the smaller
+      principal standard deviation of their face coordinates (width, height).
+      For a uniformly covered rectangle that is "thinner than ``sheet_ratio``
+      times its smaller side". An object seen on two faces or from above has a
+      real depth spread; a lying object seen from above (a knife, a board) has
+      no height; a stick across the view (a spoon in a hand) covers a line of
+      the face, not an area: none of them is a sheet;
+    - a sheet's box is given the prior depth ``D = clip(depth_ratio W,
+      depth_min, depth_max)`` along ``a_k``, ``W`` the box's width, when that
+      is deeper than the box: its face towards the camera stays where it is
+      and the box grows *away* from the camera.
+
+    Returns ``(box, completed)``.
+    """
+    u = np.asarray(up, dtype=np.float64)
+    u = u / np.linalg.norm(u)
+    R = np.asarray(box.rotation, dtype=np.float64)
+    c = np.asarray(box.center, dtype=np.float64)
+    v = c - np.asarray(camera_centre, dtype=np.float64)
+    v = v - (v @ u) * u
+    nv = float(np.linalg.norm(v))
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if nv < 1e-6 or len(P) < 3:  # camera straight above, or too few points for a plane
+        return box, False
+    v /= nv
+    along = R[:, :2].T @ v  # cosines of the two footprint axes with the view
+    k = int(np.argmax(np.abs(along)))
+    o = 1 - k
+    q = (P - c) @ np.stack([R[:, k], R[:, o], u], axis=1)  # depth, width, height coordinates
+    face_sd = float(np.sqrt(max(np.linalg.eigvalsh(np.cov(q[:, 1:].T))[0], 0.0)))
+    if not float(np.std(q[:, 0])) < sheet_ratio * face_sd:
+        return box, False
+    e = np.asarray(box.extent, dtype=np.float64).copy()
+    D = float(np.clip(depth_ratio * e[o], depth_min, depth_max))
+    if D <= e[k]:
+        return box, False
+    away = np.sign(along[k]) * R[:, k]  # the depth axis, oriented away from the camera
+    c = c + 0.5 * (D - e[k]) * away  # the near face stays
+    e[k] = D
+    return OrientedBox(center=c, rotation=R.copy(), extent=e), True
 
 
 def lift_confidence(num_inliers: int, num_selected: int, coverage: float, n0: float = 8.0) -> float:
@@ -259,7 +421,7 @@ class GeometricBoxLifter:
         idx = select_prompt_points(uv, z, box_2d, mask_crop, c.min_depth_m)
         if len(idx) < c.min_points:
             return None
-        keep = depth_inliers(z[idx], c.outlier_method, c.outlier_k, c.depth_bin_m, c.min_sigma_m)
+        keep = depth_inliers(z[idx], c.outlier_method, c.outlier_k, c.depth_bin_m, c.min_sigma_m, c.depth_gap_m)
         inl = idx[keep]
         if len(inl) < c.min_points:
             return None
@@ -267,7 +429,15 @@ class GeometricBoxLifter:
         box = fit_gravity_box(P, self.up, c.height_quantile, c.min_extent_m)
         if c.prompt_extent:
             box = prompt_extent_floor(box, box_2d, float(np.median(z[inl])), K, T_world_camera, self.up)
+        completed = False
+        if c.amodal_completion and len(inl) >= c.amodal_min_points:
+            box, completed = amodal_depth_completion(
+                box, P, np.asarray(T_world_camera, dtype=np.float64)[:3, 3], self.up,
+                c.amodal_sheet_ratio, c.amodal_depth_ratio, c.amodal_depth_min_m, c.amodal_depth_max_m,
+            )
         conf = lift_confidence(len(inl), len(idx), pixel_coverage(uv[inl], box_2d), c.confidence_n0)
+        if completed:
+            conf *= c.amodal_confidence_scale
         return LiftedBox(box=box, confidence=conf, points=P, num_selected=len(idx))
 
     def lift(self, rgb, intrinsics, T_world_camera, points_world, boxes_2d, masks=None) -> list[LiftedBox | None]:
