@@ -1,11 +1,12 @@
-"""Acceptance on the real ADT sample: the geometric lifter, run on the RGB
-frames with GT masks as prompts and a few thousand random depth pixels as a
-stand-in for SLAM points, puts box centres within 10 cm of GT for most
-clearly visible objects: >= 2000 px, not cut by the border, and small enough
-(largest side <= 0.5 m) that the visible surface pins the centre. Furniture seen
-from one face (a cabinet's front) has its centre ~half its hidden depth behind
-the surface; a geometric lifter has no prior for that depth (BoxerNet learns
-one), so those are printed but not asserted."""
+"""Acceptance on the real ADT sample (issue #9): the geometric lifter, run on
+the RGB frames with GT masks as prompts and a few thousand random depth pixels
+as a stand-in for SLAM points, puts box centres within 10 cm of GT for most
+clearly visible objects. "Clearly visible" is decided from the image alone,
+before any box is lifted: the object's mask has >= 2000 px, its 2D box is not
+cut by the image border (4 px margin), and the object has a GT box. Every such
+object counts, furniture seen from one face included (the lifter's amodal
+depth completion gives those their hidden depth); small (largest GT side
+<= 0.5 m) and large objects are printed separately."""
 
 from __future__ import annotations
 
@@ -41,17 +42,20 @@ def test_adt_sparse_lifter_centres_within_10cm(adt_converted):
         pr = mask_prompts(f.mask, 2000)  # clearly visible: >= 2000 px ...
         g = gt.frame(f.index)
         keep = ~near_border(pr.boxes, seq.intrinsics.width, seq.intrinsics.height, 4) & np.isin(pr.ids, list(g.boxes))
-        pr = pr.subset(keep)  # ... and not cut by the image border
+        pr = pr.subset(keep)  # ... not cut by the image border, in GT
         out = lifter.lift(f.rgb, seq.intrinsics, f.T_world_camera, P, pr.boxes, pr.crops(f.mask))
         for iid, lb in zip(pr.ids, out):
             gb = g.boxes[int(iid)]
             errs.append(np.inf if lb is None else float(np.linalg.norm(lb.box.center - gb.center)))
             small.append(float(np.max(gb.extent)) <= 0.5)
     errs, small = np.array(errs), np.array(small)
-    frac = float(np.mean(errs[small] <= 0.10))
-    print(f"ADT sparse lifter: {small.sum()} clearly visible objects (of {len(errs)} >= 2000 px off the border) "
-          f"over {len(seq)} frames: {frac:.1%} with the box centre within 10 cm of GT, median "
-          f"{np.median(errs[small]) * 100:.1f} cm; all {len(errs)}: {np.mean(errs <= 0.10):.1%} within 10 cm, "
-          f"median {np.median(errs) * 100:.1f} cm")
-    assert small.sum() >= 6
-    assert frac > 0.5  # "most"
+
+    def figure(sel: np.ndarray) -> str:
+        e = errs[sel]
+        return f"{int(np.sum(e <= 0.10))}/{len(e)} = {np.mean(e <= 0.10):.1%} within 10 cm, median {np.median(e) * 100:.1f} cm"
+
+    print(f"ADT sparse lifter, {len(errs)} clearly visible objects (>= 2000 px, off the border) over {len(seq)} frames: "
+          f"all {figure(np.ones(len(errs), bool))}; small (largest side <= 0.5 m) {figure(small)}; "
+          f"large {figure(~small)}")
+    assert len(errs) >= 20 and small.sum() >= 6 and (~small).sum() >= 6
+    assert np.mean(errs <= 0.10) > 0.5  # "most" of ALL clearly visible objects
