@@ -129,3 +129,33 @@ def test_a_fault_during_a_fold_leaves_a_consistent_graph():
         assert np.linalg.norm(e.T_world_object[:3, 3] - pb.T_world_object_true[j][-1][:3, 3]) < 0.02
     priors = Counter(r.keys[0] for r in est.records if r.kind == "object_prior")
     assert max(priors.values()) <= cfg.backend.online_prior_window + 1
+
+
+def test_online_slam_bounded_bookkeeping_gives_the_same_estimates():
+    """online-slam: the smoother's window was already bounded; the bounded
+    layer also forgets retired keys once they leave the window and sums the
+    corrections of final cameras per landmark (exact: the box shift is
+    linear in C_t), so the estimates are the unbounded ones."""
+    pb = make_problem(n_frames=360, n_static=8, n_moving=3, obs_per_frame=6, seed=3, move_frames=40,
+                      drift_yaw_per_s=0.02, drift_trans_per_s=0.01)
+    ests, outs = {}, {}
+    for bounded in (False, True):
+        cfg = Config()
+        cfg.backend.online_bounded = bounded
+        cfg.backend.trusted_poses = False
+        est = make_estimator("online-slam", cfg)
+        per = []
+        for r in pb.results:
+            per.append({j: e.T_world_object.copy() for j, e in est.update(r).items()})
+        ests[bounded], outs[bounded] = est, (per, est.finalize())
+    for a, b in zip(outs[False][0], outs[True][0], strict=True):
+        assert set(a) == set(b)
+        for j in a:
+            np.testing.assert_allclose(a[j], b[j], atol=1e-9)
+    for j, e in outs[False][1].objects.items():
+        np.testing.assert_allclose(e.T_world_object, outs[True][1].objects[j].T_world_object, atol=1e-9)
+    full, bnd = ests[False], ests[True]
+    assert len(bnd.layer.poses) < len(full.layer.poses) and len(bnd.frozen) < len(full.frozen)
+    lag = Config().backend.lag_frames
+    assert max(len(f) for f, _ in bnd.layer.obs_frames.values()) <= 3 * lag  # the rest is summed
+    assert max(len(f) for f, _ in full.layer.obs_frames.values()) > 100

@@ -151,10 +151,11 @@ class ObjectLayer:
     Feed the solver's estimates back with :meth:`set_poses` (the layer uses
     them to initialise new nodes and to relabel box axes at merges).
 
-    ``bounded=True`` (trusted cameras only; egograph's ``online`` estimator)
-    keeps the graph the size of the map, whatever the sequence length:
+    ``bounded=True`` (egograph's ``online`` and ``online-slam`` estimators)
+    keeps the graph and the layer the size of the map, whatever the sequence
+    length:
 
-    * each static segment has at most ``cfg.online_prior_window`` robust
+    * (trusted cameras, where observations are summarised) each static segment has at most ``cfg.online_prior_window`` robust
       summary priors plus ONE combined prior: when a summary leaves the
       window it is folded into the combined prior (information-weighted, the
       first-order sum of :func:`summarise_poses`, with the Huber weight the
@@ -166,7 +167,8 @@ class ObjectLayer:
     * ``cfg.retire_after`` frames after an object comes to rest, its past
       (earlier landmarks, the moving chain, tracks fused into them) is
       retired (``LayerUpdate.retired``: the caller removes every factor on
-      those keys; the layer forgets their poses). Their last estimates were
+      those keys, then calls :meth:`drop_keys` once its solver no longer
+      holds them, e.g. when they leave a fixed-lag window). Their last estimates were
       published when they were current; what stays is the object's present
       landmark with its own prior, which the weak random-walk links to the
       past barely constrained.
@@ -190,7 +192,8 @@ class ObjectLayer:
         self.summarise = camera_key is None and summarise is not False
         self.every = max(1, int(self.cfg.static_obs_every if self.summarise else self.cfg.slam_obs_every))
         self.keep_raw = keep_raw
-        self.bounded = bool(bounded) and self.summarise
+        self.bounded = bool(bounded)
+        self.folding = self.bounded and self.summarise  # summaries fold into one combined prior
         self.window = max(1, int(self.cfg.online_prior_window))
         self.retire_after = max(0, int(self.cfg.retire_after)) if self.bounded else 0
         self._retire_due: list[tuple[int, int]] = []  # (frame, track): look at the track's past then
@@ -206,6 +209,9 @@ class ObjectLayer:
         # per static key, the frames of its observations and their translation information
         # w / sigma_t^2: where cameras are refined, its box moves with their mean correction
         self.obs_frames: dict[int, tuple[array, array]] = {}
+        # ... and what :meth:`fold_obs_frames` summed of them once their cameras were final:
+        # (sum w, sum w R_t, sum w t_t) of C_t = [R_t | t_t]
+        self.obs_folded: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ API
     def add_frame(
@@ -234,7 +240,7 @@ class ObjectLayer:
                 continue
             self.n_observations += 1
             self._observe(obs, t, int(result.timestamp_ns), T_wc, up)
-            if not obs.moving and not self.bounded:  # only a refined camera path reads them (not online)
+            if not obs.moving and not (self.bounded and self.camera_key is None):  # only refined cameras read them
                 self._add_obs_frame(self.tracks[int(obs.track_id)].key, obs, t)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
@@ -283,6 +289,36 @@ class ObjectLayer:
         kind, _, sub = self.keys.decode(k)
         if kind == "landmark":
             tr.segment = sub
+
+    def drop_keys(self, keys) -> None:
+        """Forget the bookkeeping of retired ``keys`` (the solver no longer holds them)."""
+        for k in keys:
+            self.poses.pop(k, None)
+            self.shapes.pop(k, None)
+            self.obs_frames.pop(k, None)
+            self.obs_folded.pop(k, None)
+            self.inserted.discard(k)
+
+    def fold_obs_frames(self, before: int, correction: Callable[[np.ndarray], np.ndarray]) -> None:
+        """Sum the observation frames ``< before`` of every static key into
+        ``(Σ w, Σ w R_t, Σ w t_t)`` of their corrections ``C_t``: exact for the
+        box-centre shift of :meth:`shaped` (linear in ``C_t``) once those
+        cameras are final (left a fixed-lag window), and it keeps the per-key
+        lists as short as the window."""
+        for k, (frames, weights) in self.obs_frames.items():
+            if not frames or frames[0] >= before:
+                continue
+            f = np.frombuffer(frames, dtype=np.int64)
+            n = int(np.searchsorted(f, before)) if np.all(np.diff(f) >= 0) else None
+            old = np.flatnonzero(f < before) if n is None else np.arange(n)
+            w = np.frombuffer(weights, dtype=np.float64)[old]
+            C = np.asarray(correction(f[old].astype(np.intp)), dtype=np.float64)
+            W, SR, St = self.obs_folded.get(k, (0.0, np.zeros((3, 3)), np.zeros(3)))
+            self.obs_folded[k] = (W + float(w.sum()), SR + np.einsum("n,nij->ij", w, C[:, :3, :3]),
+                                  St + w @ C[:, :3, 3])
+            keep = np.ones(len(f), dtype=bool)
+            keep[old] = False
+            self.obs_frames[k] = (array("q", f[keep].tolist()), array("d", np.frombuffer(weights)[keep].tolist()))
 
     def reject(self, rejected: list[FactorRecord], folds: list[Fold]) -> None:
         """The solver rejected ``rejected`` (a fault): undo their folds and take
@@ -357,12 +393,18 @@ class ObjectLayer:
         if self.keys.decode(key)[0] == "landmark":
             B = sh.T_input_box.copy()
             fw = self.obs_frames.get(key)
-            if correction is not None and fw is not None and fw[0]:
-                C = np.asarray(correction(np.asarray(fw[0], dtype=np.intp)), dtype=np.float64)
-                w = np.asarray(fw[1], dtype=np.float64)
+            folded = self.obs_folded.get(key)
+            if correction is not None and ((fw is not None and fw[0]) or folded is not None):
                 c = B[:3, 3]
-                moved = np.einsum("nij,j->ni", C[:, :3, :3], c) + C[:, :3, 3]
-                B[:3, 3] = c + w @ (moved - c) / w.sum()
+                W, SR, St = folded if folded is not None else (0.0, np.zeros((3, 3)), np.zeros(3))
+                shift = SR @ c + St - W * c  # Σ w (C_t c - c) of the folded frames
+                if fw is not None and fw[0]:
+                    C = np.asarray(correction(np.asarray(fw[0], dtype=np.intp)), dtype=np.float64)
+                    w = np.asarray(fw[1], dtype=np.float64)
+                    moved = np.einsum("nij,j->ni", C[:, :3, :3], c) + C[:, :3, 3]
+                    shift = shift + w @ (moved - c)
+                    W = W + float(w.sum())
+                B[:3, 3] = c + shift / W
             off = invert_pose(T_key) @ B
         else:
             off = sh.offset
@@ -536,7 +578,7 @@ class ObjectLayer:
                                tr.track_id, weight=len(buf))
         up.records.append(rec)
         tr.n_graph += len(buf)
-        if self.bounded:
+        if self.folding:
             tr.window.append(rec)
             while len(tr.window) > self.window:
                 self._fold(tr, tr.window.pop(0), up)
@@ -582,13 +624,8 @@ class ObjectLayer:
         for tr in self.tracks.values():
             if any(k in keys for _, k, _ in tr.history):
                 tr.history = [h for h in tr.history if h[1] not in keys]
-        for k in keys:
-            self.poses.pop(k, None)
-            self.shapes.pop(k, None)
-            self.obs_frames.pop(k, None)
-            self.inserted.discard(k)
         self.structure = [r for r in self.structure if not any(k in keys for k in r.keys)]
-        up.retired |= keys
+        up.retired |= keys  # the caller drops them from its solver, then calls drop_keys
         log.debug("frame %d: retired %d keys of tracks %s", t, len(keys), due)
 
     def _merge(self, kept: int, removed: int, t: int, up: LayerUpdate) -> None:
@@ -624,6 +661,10 @@ class ObjectLayer:
             kf, kw = self.obs_frames.setdefault(tk.key, (array("q"), array("d")))
             kf.extend(fw[0])
             kw.extend(fw[1])
+            fo = self.obs_folded.get(tr.key)
+            if fo is not None:
+                W, SR, St = self.obs_folded.get(tk.key, (0.0, np.zeros((3, 3)), np.zeros(3)))
+                self.obs_folded[tk.key] = (W + fo[0], SR + fo[1], St + fo[2])
         tk.n_graph += tr.n_graph
         tk.first_frame = min(tk.first_frame, tr.first_frame)
         tr.merged_into = kept

@@ -164,6 +164,7 @@ class OnlineEstimator:
             del self._slot[id(self.live.pop(i))]
         for k in keys:
             self._cov.pop(k, None)
+        self.layer.drop_keys(keys)
         if not idx:
             return
         try:

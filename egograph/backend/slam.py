@@ -53,7 +53,8 @@ class OnlineSlamEstimator:
         self.keys = OBJECT_KEYS
         self.lag = float(max(int(cfg.backend.lag_frames), 1))
         self.layer = ObjectLayer(cfg.backend, object_symbol="l", motion_symbol="o", camera_key=self.keys.camera,
-                                 keep_raw=keep_raw)
+                                 keep_raw=keep_raw, bounded=bool(cfg.backend.online_bounded) and not keep_raw)
+        self._retiring: set[int] = set()  # retired by the layer, still in the window: forgotten when they leave
         self.noise = trajectory_noise(cfg.backend)
         self.smoother = self._new_smoother()
         self.inputs = CameraTrack()
@@ -98,6 +99,11 @@ class OnlineSlamEstimator:
                                      pose_sigmas(n.odometry_sigma_t, n.odometry_sigma_r), False, t, None))
         self.cams.set(t, T_init)
         up = self.layer.add_frame(result, None, None, T_world_camera=T_init)
+        for k in sorted(up.retired):  # an object's past (bounded layer): no new factor will touch it
+            if k in self.ts:
+                self._retiring.add(k)
+            else:
+                self._drop(k)
         initial = {X: T_init}
         reintro = {}
         for k in up.new_keys:
@@ -147,6 +153,9 @@ class OnlineSlamEstimator:
             self.cams.set(t, self.smoother.calculateEstimatePose3(X).matrix())
             self.last_frame = t
         self._update_corrections(leaving)
+        if self.layer.bounded and t % max(int(self.lag), 1) == 0:
+            # cameras that left the window are final: sum their corrections per landmark
+            self.layer.fold_obs_frames(t - int(self.lag) - 2, self._correction)
         return self._read(up.touched_keys, up.merged)
 
     def _update_corrections(self, left: list[int]) -> None:
@@ -181,9 +190,18 @@ class OnlineSlamEstimator:
             out[k] = (T, cov)
         return out
 
+    def _drop(self, k: int) -> None:
+        for d in (self.frozen, self._cov, self._cov_frame, self._info):
+            d.pop(k, None)
+        self.layer.drop_keys([k])
+
     def _leave(self, k: int, state) -> None:
         self.ts.pop(k, None)
         self.marginalised += 1
+        if k in self._retiring:
+            self._retiring.discard(k)
+            self._drop(k)
+            return
         kind, a, _ = self.keys.decode(k)
         if kind == "camera":
             if state is not None:
