@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from egograph.errors import ConfigError
-from egograph.sparse.anchoring import DynamicMaskAssociator, LKMaskPropagator, Sam2MaskPropagator, greedy_pairs
+from egograph.sparse.anchoring import DynamicMaskAssociator, LKMaskPropagator, Sam2MaskPropagator, greedy_pairs, mask_centroids
 from egograph.sparse.hands import MpsHandRegions, hand_rules, interaction_region, overlap_fractions, palm_discs
 from egograph.types import CameraIntrinsics
 
@@ -137,3 +137,45 @@ def test_associator_anchors_a_moving_dynamic_mask():
 def test_sam2_adapter_needs_a_checkpoint(tmp_path):
     with pytest.raises(ConfigError, match="sam2_checkpoint"):
         Sam2MaskPropagator(str(tmp_path / "nope.pt"))
+
+
+def test_mask_centroids():
+    lab = np.zeros((6, 8), np.int32)
+    lab[1:3, 2:6] = 4  # rows 1-2, columns 2-5
+    lab[5, 7] = 9
+    c = mask_centroids(lab, np.array([4, 9, 7]))
+    assert np.allclose(c[:2], [[3.5, 1.5], [7.0, 5.0]]) and np.all(np.isnan(c[2]))
+
+
+def test_carry_box_follows_the_mask_at_the_previous_depth():
+    """Hand-computed: a box 2 m in front of a camera at the origin, its centre projected
+    5 px right of its mask's centroid. The camera then moves 1 m along +x and the mask's
+    centroid is at (60, 40): the centre is the ray through (65, 40) at 2 m from the new camera."""
+    from egograph.geometry import make_pose
+    from egograph.sparse.anchoring import AnchorBox, carry_box
+    from egograph.types import OrientedBox
+
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    box = OrientedBox(np.array([0.0, 0.0, 2.0]), np.eye(3), np.array([0.1, 0.2, 0.3]))
+    prev = AnchorBox(box, make_pose(np.eye(3), np.zeros(3)), np.array([45.0, 40.0]), 0)
+    T1 = make_pose(np.eye(3), np.array([1.0, 0.0, 0.0]))
+    out = carry_box(prev, np.array([60.0, 40.0]), T1, K)
+    assert np.allclose(out.center, [1.0 + 2.0 * 0.15, 0.0, 2.0])
+    assert np.allclose(out.extent, box.extent) and np.allclose(out.rotation, box.rotation)
+    out = carry_box(prev, np.array([60.0, 40.0]), T1, K, depth=1.0)  # the hand's depth where known
+    assert np.allclose(out.center, [1.15, 0.0, 1.0])
+
+
+def test_associator_reacquires_an_anchor_at_the_looser_overlap():
+    """An anchor whose propagated mask covers only 30 % of the next dynamic mask (the held
+    object's mask grew) keeps its id with reacquire_overlap = 0.2; with 0.5 a new anchor starts."""
+    a = _texture(seed=5)
+    m0 = np.zeros(a.shape[:2], np.int32)
+    m0[30:50, 20:30] = 10
+    m1 = np.zeros_like(m0)
+    m1[30:50, 20:53] = 11  # 10 of its 33 columns under the (static) propagated mask
+    for reacq, same in ((0.2, True), (0.5, False)):
+        assoc = DynamicMaskAssociator(K=3, overlap=0.5, propagator=LKMaskPropagator(), reacquire_overlap=reacq)
+        o0 = assoc.step(0, a, m0, np.array([10]), np.array([True]))
+        o1 = assoc.step(1, a, m1, np.array([11]), np.array([True]))
+        assert (o1[0] == o0[0]) == same and o1[0] >= 1

@@ -110,3 +110,30 @@ def test_merging_by_iou_and_appearance_and_anchor_protection():
     tr.tracks[b]._set_points(tr.tracks[b].points, 1)
     assert merge_duplicates(tr.tracks, {b}, 0.25, 0.6, 2, tr.protected) == []
     assert merge_duplicates(tr.tracks, {b}, 0.25, 0.6, 2, None) != []
+
+
+def test_second_part_of_an_anchored_identity_starts_no_track():
+    """A split mask: two detections carry the anchor of one track. The larger is
+    hard-associated; the other is left out (it would start a duplicate that can
+    never merge back, being co-observed). A carried box whose anchor has no
+    track is left out too; without anchoring the part starts a track."""
+    tr = _tracker()
+    tr.step(_frame(0), [_det([0, 0, 0], mask_id=1, moving=True, anchor=5)])
+    held = tr.anchor_track[5]
+    big = _det([0.05, 0, 0], mask_id=2, moving=True, anchor=5)
+    part = _det([0.4, 0, 0], mask_id=3, moving=True, anchor=5)
+    part.pixel_count = 40
+    orphan = _det([3.0, 0, 0], mask_id=4, moving=True, anchor=9)
+    orphan.carried = True
+    tr.step(_frame(1), [part, big, orphan])
+    assert sorted(tr.tracks) == [held] and tr.num_dropped == 2
+    assert tr.tracks[held].mask_id_counts == {1: 100, 2: 100}
+    # a lifted detection is preferred over a carried one of the same identity
+    carried = _det([0.5, 0, 0], mask_id=5, moving=True, anchor=5)
+    carried.carried, carried.pixel_count = True, 500
+    tr.step(_frame(2), [carried, _det([0.1, 0, 0], mask_id=6, moving=True, anchor=5)])
+    assert 6 in tr.tracks[held].mask_id_counts and 5 not in tr.tracks[held].mask_id_counts
+    tr2 = _tracker(anchoring=False)
+    tr2.step(_frame(0), [_det([0, 0, 0], mask_id=1, moving=True, anchor=5)])
+    tr2.step(_frame(1), [_det([0.05, 0, 0], mask_id=2, moving=True, anchor=5), _det([3.0, 0, 0], mask_id=3, moving=True, anchor=5)])
+    assert len(tr2.tracks) == 2

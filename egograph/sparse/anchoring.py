@@ -28,8 +28,10 @@ import cv2
 import numpy as np
 
 from egograph.errors import ConfigError
+from egograph.geometry import invert_pose
 from egograph.sparse.config import SparseConfig
 from egograph.sparse.hands import overlap_fractions
+from egograph.types import OrientedBox
 
 
 def as_gray(img: np.ndarray) -> np.ndarray:
@@ -131,6 +133,62 @@ def make_propagator(cfg: SparseConfig) -> MaskPropagator:
     return lk
 
 
+def mask_centroids(labels: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """(M, 2) pixel centroids ``(u, v)`` of the masks ``ids`` of ``labels`` (NaN for
+    an empty one), from three ``bincount`` s over the image."""
+    lab = np.asarray(labels)
+    ids = np.asarray(ids, dtype=np.int64)
+    if len(ids) == 0:
+        return np.zeros((0, 2))
+    n = int(max(lab.max(initial=0), ids.max(initial=0))) + 1
+    flat = lab.ravel()
+    vv, uu = np.divmod(np.arange(flat.size), lab.shape[1])
+    cnt = np.bincount(flat, minlength=n)[ids].astype(np.float64)
+    su = np.bincount(flat, weights=uu, minlength=n)[ids]
+    sv = np.bincount(flat, weights=vv, minlength=n)[ids]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(cnt[:, None] > 0, np.stack([su, sv], 1) / cnt[:, None], np.nan)
+
+
+@dataclass
+class AnchorBox:
+    """The latest 3D box of an anchored identity and the 2D evidence it goes with:
+    the camera pose and the anchored mask's centroid in that frame."""
+
+    box: OrientedBox
+    T_world_camera: np.ndarray
+    centroid: np.ndarray  # (2,) u, v
+    frame: int
+
+
+def carry_box(prev: AnchorBox, centroid: np.ndarray, T_world_camera: np.ndarray, K: np.ndarray,
+              depth: float | None = None) -> OrientedBox:
+    """The previous box of an anchored identity moved with its propagated 2D mask
+    (Sec. 3.2's dynamic mask associator, applied to a held object that the lifter
+    cannot see in this frame): with ``o = pi(c_prev; T_prev) - m_prev`` the offset of the
+    box centre's projection from the anchored mask's centroid then, the new centre is
+    the ray through ``m_now + o`` in the current camera at depth ``depth`` (the hand's,
+    where hand poses exist) or the previous centre's depth ``z_prev`` in its camera,
+
+    ``c_now = T_now (z [u, v, 1] K^-T)``,  ``[u, v] = m_now + o``;
+
+    rotation and extent are kept."""
+    K = np.asarray(K, dtype=np.float64)
+    c = np.asarray(prev.box.center, dtype=np.float64)
+    Tp = invert_pose(np.asarray(prev.T_world_camera, dtype=np.float64))
+    pc = Tp[:3, :3] @ c + Tp[:3, 3]
+    z_prev = float(pc[2])
+    if z_prev <= 1e-6:
+        return prev.box
+    uv_prev = np.array([K[0, 0] * pc[0] / z_prev + K[0, 2], K[1, 1] * pc[1] / z_prev + K[1, 2]])
+    uv = np.asarray(centroid, dtype=np.float64) + (uv_prev - np.asarray(prev.centroid, dtype=np.float64))
+    z = z_prev if depth is None or not np.isfinite(depth) or depth <= 1e-6 else float(depth)
+    ray = np.array([(uv[0] - K[0, 2]) / K[0, 0], (uv[1] - K[1, 2]) / K[1, 1], 1.0])
+    T = np.asarray(T_world_camera, dtype=np.float64)
+    return OrientedBox(center=T[:3, :3] @ (z * ray) + T[:3, 3], rotation=np.asarray(prev.box.rotation).copy(),
+                       extent=np.asarray(prev.box.extent).copy())
+
+
 @dataclass
 class Anchor:
     anchor_id: int
@@ -166,9 +224,10 @@ class DynamicMaskAssociator:
     in ``labels``; ``dynamic`` their interaction-guided flags.
     """
 
-    def __init__(self, K: int, overlap: float, propagator: MaskPropagator):
+    def __init__(self, K: int, overlap: float, propagator: MaskPropagator, reacquire_overlap: float | None = None):
         self.K = int(K)
         self.overlap = float(overlap)
+        self.reacquire = self.overlap if reacquire_overlap is None else float(reacquire_overlap)
         self.propagator = propagator
         self.anchors: dict[int, Anchor] = {}
         self._next = 1
@@ -191,7 +250,16 @@ class DynamicMaskAssociator:
         refreshed: set[int] = set()
         if order and len(ids):
             F = np.stack([overlap_fractions(labels, ids, self.anchors[k].mask) for k in order])
-            for r, c in greedy_pairs(F, self.overlap):
+            pairs = greedy_pairs(F, self.overlap)
+            if self.reacquire < self.overlap:
+                # a dynamic mask that would start a new anchor first re-acquires an anchor that found
+                # no detection this frame, at the looser overlap (a held object's mask changes fast)
+                pr, pc = {r for r, _ in pairs}, {c for _, c in pairs}
+                free_r = np.array([r for r in range(len(order)) if r not in pr], dtype=np.intp)
+                free_c = np.array([c for c in np.flatnonzero(dynamic) if c not in pc], dtype=np.intp)
+                if len(free_r) and len(free_c):
+                    pairs += [(int(free_r[r]), int(free_c[c])) for r, c in greedy_pairs(F[np.ix_(free_r, free_c)], self.reacquire)]
+            for r, c in pairs:
                 a = self.anchors[order[r]]
                 out[c] = a.anchor_id
                 a.mask = labels == ids[c]  # re-anchor on the detection

@@ -67,6 +67,9 @@ class SparseConfig:
     sam2_checkpoint: str = ""
     anchor_frames: int = 15  # K: frames a dynamic mask is propagated after its last dynamic detection
     anchor_overlap: float = 0.5  # |det n propagated| / |det| to hard-associate
+    anchor_reacquire_overlap: float = 0.5  # a dynamic mask re-acquires an anchor that found no detection this frame at this overlap (= anchor_overlap: off; 0.2 and 0.3 measured worse)
+    anchor_carry_confidence: float = 0.2  # confidence of an anchored, unlifted prompt's carried box (the previous box moved with its mask)
+    anchor_seed_frames: int = 2  # an anchor this young with no 3D box yet lifts its unlifted prompt from the pooled points (it has not moved yet)
     lk_max_corners: int = 60
     lk_win_size: int = 15
     ransac_threshold_px: float = 2.0
@@ -113,14 +116,14 @@ def sparse_config(cfg: Config | dict | None) -> SparseConfig:
         if v not in allowed:
             raise ConfigError(f"[sparse] {key} must be one of {', '.join(allowed)}, got {v!r}")
     for key in ("hand_exclude_overlap", "dynamic_overlap", "anchor_overlap", "dynamic_max_area_fraction", "min_confidence",
-                "amodal_confidence_scale"):
+                "amodal_confidence_scale", "anchor_carry_confidence", "anchor_reacquire_overlap"):
         v = getattr(sc, key)
         if not 0.0 <= v <= 1.0:
             raise ConfigError(f"[sparse] {key} must lie in [0, 1], got {v}")
     if sc.amodal_sheet_ratio <= 0 or sc.amodal_depth_ratio <= 0 or not 0 <= sc.amodal_depth_min_m <= sc.amodal_depth_max_m:
         raise ConfigError("[sparse] amodal_sheet_ratio > 0, amodal_depth_ratio > 0 and 0 <= amodal_depth_min_m <= amodal_depth_max_m are required")
-    if sc.anchor_frames < 0 or sc.point_window_frames < 1 or sc.min_points < 1:
-        raise ConfigError("[sparse] anchor_frames >= 0, point_window_frames >= 1 and min_points >= 1 are required")
+    if sc.anchor_frames < 0 or sc.anchor_seed_frames < 0 or sc.point_window_frames < 1 or sc.min_points < 1:
+        raise ConfigError("[sparse] anchor_frames >= 0, anchor_seed_frames >= 0, point_window_frames >= 1 and min_points >= 1 are required")
     resolve_up(sc.up_axis)
     return sc
 

@@ -25,10 +25,10 @@ from egograph.errors import InputError
 from egograph.frontend.appearance import Embedder, make_embedder
 from egograph.geometry import is_valid_pose
 from egograph.observations import Detection
-from egograph.sparse.anchoring import DynamicMaskAssociator, make_propagator
+from egograph.sparse.anchoring import AnchorBox, DynamicMaskAssociator, carry_box, make_propagator, mask_centroids
 from egograph.sparse.config import SparseConfig, resolve_up, sparse_config
 from egograph.sparse.hands import MpsHandRegions, hand_rules
-from egograph.sparse.lifting import BoxLifter, make_lifter
+from egograph.sparse.lifting import BoxLifter, LiftedBox, make_lifter, project_points
 from egograph.sparse.segment import Segmenter, SequenceMaskSegmenter, mask_prompts, near_border
 from egograph.types import CameraIntrinsics, Frame
 
@@ -40,6 +40,7 @@ class SparseDetection(Detection):
     anchor_id: int = -1  # the dynamic-mask anchor this detection is hard-associated to (-1: none)
     hand_fraction: float = 0.0  # |M n H| / |M|
     interaction_fraction: float = 0.0  # |M n I| / |M|
+    carried: bool = False  # not lifted: the anchored identity's previous box moved with its propagated mask
 
 
 class SparseFrontEnd:
@@ -70,10 +71,12 @@ class SparseFrontEnd:
             if self.sc.hand_source == "mps" and self.sc.dynamics else None
         )
         self.associator = (
-            DynamicMaskAssociator(self.sc.anchor_frames, self.sc.anchor_overlap, make_propagator(self.sc))
+            DynamicMaskAssociator(self.sc.anchor_frames, self.sc.anchor_overlap, make_propagator(self.sc),
+                                  self.sc.anchor_reacquire_overlap)
             if self.sc.anchoring else None
         )
         self._points: deque[np.ndarray] = deque(maxlen=self.sc.point_window_frames)
+        self._anchor_boxes: dict[int, AnchorBox] = {}  # anchor id -> its latest 3D box
         self.last_timings_ms: dict[str, float] = {}
 
     # ------------------------------------------------------------------ checks
@@ -134,13 +137,15 @@ class SparseFrontEnd:
                                        [crops[k] for k in rows])
                 for k, lb in zip(rows, out):
                     lifted[k] = lb
-        ok = [k for k, lb in enumerate(lifted) if lb is not None and lb.confidence >= sc.min_confidence]
         t2 = time.perf_counter()
-        emb = self.embedder.embed(frame.rgb, kept.boxes[ok], [crops[k] for k in ok]) if ok else None
-        t3 = time.perf_counter()
-        anchors = np.full(len(ok), -1, dtype=np.int64)
+        # the dynamic mask associator runs on every kept prompt, lifted or not (Sec. 3.2)
+        anchors = np.full(len(kept), -1, dtype=np.int64)
         if self.associator is not None:
-            anchors = self.associator.step(frame.index, frame.rgb, labels, kept.ids[ok], dyn[ok])
+            anchors = self.associator.step(frame.index, frame.rgb, labels, kept.ids, dyn)
+        carried = self._anchor_observations(frame, labels, kept, anchors, lifted, crops, P)
+        ok = [k for k, lb in enumerate(lifted) if lb is not None and (lb.confidence >= sc.min_confidence or k in carried)]
+        t3 = time.perf_counter()
+        emb = self.embedder.embed(frame.rgb, kept.boxes[ok], [crops[k] for k in ok]) if ok else None
         t4 = time.perf_counter()
         dets = []
         for j, k in enumerate(ok):
@@ -155,17 +160,83 @@ class SparseFrontEnd:
                 embedding=None if emb is None else emb[j],
                 moving=bool(dyn[k]),
                 confidence=float(lb.confidence),
-                anchor_id=int(anchors[j]),
+                anchor_id=int(anchors[k]),
                 hand_fraction=float(fh[k]),
                 interaction_fraction=float(fi[k]),
+                carried=k in carried,
             ))
-        timings = {"segment": (t_hands - t0) * 1e3, "lifting": (t2 - t1) * 1e3, "dynamics": (t1 - t_hands) * 1e3,
-                   "appearance": (t3 - t2) * 1e3, "anchoring": (t4 - t3) * 1e3}
+        t_lift, t_anchor = (t2 - t1), (t3 - t2)
+        timings = {"segment": (t_hands - t0) * 1e3, "lifting": t_lift * 1e3, "dynamics": (t1 - t_hands) * 1e3,
+                   "appearance": (t4 - t3) * 1e3, "anchoring": t_anchor * 1e3}
         return dets, timings
+
+    def hand_depth(self, frame: Frame, box_2d: np.ndarray) -> float | None:
+        """The camera depth of the tracked palm (MPS hand poses) that projects nearest the
+        centre of ``box_2d`` and inside it grown by the palm disc's radius; None without one."""
+        if self.hands_mps is None:
+            return None
+        palms = self.hands_mps.palms_at(frame.timestamp_ns)
+        palms = palms[np.all(np.isfinite(palms), axis=1)]
+        if len(palms) == 0:
+            return None
+        uv, z = project_points(palms, frame.T_world_camera, self.intrinsics.K)
+        r = self.intrinsics.fx * self.sc.palm_radius_m / np.maximum(z, 1e-6)
+        x0, y0, x1, y1 = np.asarray(box_2d, dtype=np.float64)
+        inside = (z > 0.05) & (uv[:, 0] >= x0 - r) & (uv[:, 0] <= x1 + r) & (uv[:, 1] >= y0 - r) & (uv[:, 1] <= y1 + r)
+        if not inside.any():
+            return None
+        d = np.linalg.norm(uv - [(x0 + x1) / 2, (y0 + y1) / 2], axis=1)
+        return float(z[np.flatnonzero(inside)[np.argmin(d[inside])]])
+
+    def _anchor_observations(self, frame: Frame, labels: np.ndarray, kept, anchors: np.ndarray, lifted: list,
+                             crops: list, P: np.ndarray) -> set[int]:
+        """Give every anchored prompt a 3D box (Sec. 3.2: the associator's identity
+        carries a held object the sparse points cannot lift), in place in ``lifted``;
+        returns the prompts whose box is carried. An anchored prompt the lifter misses
+        (or lifts below ``min_confidence``) gets the anchor's latest box moved with its
+        mask (:func:`~egograph.sparse.anchoring.carry_box`; at the hand's depth when MPS
+        hand poses exist), confidence ``anchor_carry_confidence``; an anchor younger than
+        ``anchor_seed_frames`` with no box yet lifts it from the pooled points first (the
+        object has not moved yet). Every anchored box is remembered for the next frame."""
+        sc = self.sc
+        carried: set[int] = set()
+        if self.associator is None:
+            return carried
+        live = self.associator.anchors
+        for a in [a for a in self._anchor_boxes if a not in live]:
+            del self._anchor_boxes[a]
+        rows = np.flatnonzero(anchors >= 0)
+        if len(rows) == 0:
+            return carried
+        weak = [k for k in rows if lifted[k] is None or lifted[k].confidence < sc.min_confidence]
+        seed = [k for k in weak if int(anchors[k]) not in self._anchor_boxes
+                and frame.index - live[int(anchors[k])].started < sc.anchor_seed_frames]
+        if seed:
+            out = self.lifter.lift(frame.rgb, self.intrinsics, frame.T_world_camera, P, kept.boxes[seed],
+                                   [crops[k] for k in seed])
+            for k, lb in zip(seed, out):
+                if lb is not None and lb.confidence >= sc.min_confidence:
+                    lifted[k] = lb
+        cents = mask_centroids(labels, kept.ids[rows])
+        K = self.intrinsics.K
+        for k, m in zip(rows, cents):
+            a = int(anchors[k])
+            lb = lifted[k]
+            if lb is None or lb.confidence < sc.min_confidence:
+                prev = self._anchor_boxes.get(a)
+                if prev is None:
+                    continue
+                box = carry_box(prev, m, frame.T_world_camera, K, self.hand_depth(frame, kept.boxes[k]))
+                lifted[k] = LiftedBox(box, float(sc.anchor_carry_confidence), np.zeros((0, 3)))
+                carried.add(int(k))
+            self._anchor_boxes[a] = AnchorBox(lifted[k].box, np.asarray(frame.T_world_camera, dtype=np.float64).copy(),
+                                              np.asarray(m, dtype=np.float64), int(frame.index))
+        return carried
 
     def reset(self) -> None:
         """Forget the pooled points and the anchors (the start of a new sequence)."""
         self._points.clear()
+        self._anchor_boxes.clear()
         if self.associator is not None:
             self.associator.reset()
 

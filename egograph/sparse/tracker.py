@@ -200,6 +200,7 @@ class SparseTracker(Tracker):
         self.anchor_seen: dict[int, int] = {}  # anchor id -> last frame a detection carried it
         self._frame = -1
         self.num_hard = 0  # hard associations made so far
+        self.num_dropped = 0  # detections left out: second parts of an anchored identity, unbound carried boxes
 
     def _new_track(self, det: Detection, frame_index: int) -> Track:
         t = SparseTrack(self._next_id, det, frame_index, voxel_size=self.cfg.lifting.voxel_size_m,
@@ -246,26 +247,40 @@ class SparseTracker(Tracker):
     def _moving_gate(self, tracks) -> None:
         return None
 
-    def hard_pairs(self, ids: list[int], dets: list[Detection]) -> list[tuple[int, int]]:
-        """(track index, detection index) pairs fixed by anchors, one per track and detection."""
+    def hard_pairs(self, ids: list[int], dets: list[Detection]) -> tuple[list[tuple[int, int]], set[int]]:
+        """(track index, detection index) pairs fixed by anchors, one per track and
+        detection, and the detections left out of the geometric assignment: a second
+        detection of an identity that already has its detection this frame (a split
+        mask: a part of the anchored object, which would otherwise start a duplicate
+        track that can never merge back, being co-observed), and a carried box
+        (``SparseDetection.carried``) whose anchor is bound to no live track. A lifted
+        detection is preferred over a carried one, then the larger mask."""
         pos = {t: k for k, t in enumerate(ids)}
-        out, used = [], set()
-        for j, d in enumerate(dets):
+        out, used, drop = [], set(), set()
+        order = sorted(range(len(dets)), key=lambda j: (bool(getattr(dets[j], "carried", False)), -dets[j].pixel_count, j))
+        for j in order:
+            d = dets[j]
             a = int(getattr(d, "anchor_id", -1))
-            if a < 0 or a not in self.anchor_track:
+            carried = bool(getattr(d, "carried", False))
+            t = self.resolve(self.anchor_track[a]) if a >= 0 and a in self.anchor_track else None
+            if t is None or t not in pos:
+                if carried:
+                    drop.add(j)
                 continue
-            t = self.resolve(self.anchor_track[a])
-            if t in pos and t not in used:
-                out.append((pos[t], j))
-                used.add(t)
-        return out
+            if t in used:
+                drop.add(j)
+                continue
+            out.append((pos[t], j))
+            used.add(t)
+        return out, drop
 
     def _associate(self, ids: list[int], dets: list[Detection]) -> AssociationResult:
         """Hard association by anchors first, then Eq. 4 on what is left."""
-        hard = self.hard_pairs(ids, dets) if self.sc.anchoring else []
+        hard, drop = self.hard_pairs(ids, dets) if self.sc.anchoring else ([], set())
         self.num_hard += len(hard)
+        self.num_dropped += len(drop)
         ht = {i for i, _ in hard}
-        hd = {j for _, j in hard}
+        hd = {j for _, j in hard} | drop
         rest_t = [k for k in range(len(ids)) if k not in ht]
         rest_d = [j for j in range(len(dets)) if j not in hd]
         r = self._geometric([ids[k] for k in rest_t], [dets[j] for j in rest_d])
@@ -273,7 +288,7 @@ class SparseTracker(Tracker):
         matches = np.array(sorted(hard + geo, key=lambda p: p[1]), dtype=np.intp).reshape(-1, 2)
         costs = np.zeros(len(matches))
         mt = set(matches[:, 0].tolist())
-        md = set(matches[:, 1].tolist())
+        md = set(matches[:, 1].tolist()) | drop
         return AssociationResult(
             matches, costs, np.array([k for k in range(len(ids)) if k not in mt], dtype=np.intp),
             np.array([j for j in range(len(dets)) if j not in md], dtype=np.intp), r.num_candidates, r.num_costed,
