@@ -175,6 +175,24 @@ def run(mode: str, frames: int, marks: list[int], n_objects: int, n_movers: int)
             "wall_s": round(time.perf_counter() - t0, 1)}
 
 
+def growth(result: dict, target_kib: float) -> None:
+    """Peak RSS at the last mark over the first (a ratio measured in one run)
+    and the growth per frame between them, against the target: what may grow
+    is the map (new tracks' points) and the camera path (3 x 128 B per frame
+    in online-slam: input, estimate, correction; 128 B in online)."""
+    rows = result["rows"]
+    if len(rows) < 2:
+        return
+    a, b = rows[0], rows[-1]
+    kib = (b["peak_rss_mib"] - a["peak_rss_mib"]) * 1024 / (b["frames"] - a["frames"])
+    result["peak_ratio"] = round(b["peak_rss_mib"] / a["peak_rss_mib"], 3)
+    result["kib_per_frame"] = round(kib, 2)
+    result["target_kib_per_frame"] = target_kib
+    verdict = "met" if kib <= target_kib else "NOT met"
+    print(f"  {result['mode']:12s} peak {b['frames']} / {a['frames']} frames = {result['peak_ratio']:.3f}; "
+          f"{kib:.2f} KiB/frame (target <= {target_kib} KiB/frame: {verdict})", flush=True)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--frames", type=int, default=20000)
@@ -182,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--objects", type=int, default=40)
     ap.add_argument("--movers", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--target-kib-per-frame", type=float, default=1.0,
+                    help="peak RSS growth per frame allowed between the first and last mark (the map + camera path)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.ERROR)
     marks = sorted({m for m in (2000, 10000, 20000, args.frames) if m <= args.frames})
@@ -192,6 +212,7 @@ def main(argv=None) -> int:
         # a fresh process per mode would isolate the peaks; in one process the
         # later mode's peak includes the earlier one's high-water mark
         results.append(run(mode, args.frames, marks, args.objects, args.movers))
+        growth(results[-1], args.target_kib_per_frame)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1) + "\n")
     return 0
