@@ -103,6 +103,7 @@ class TrackerConfig:
     merge_every: int = 1  # frames between merge checks
     moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
     max_moving_extent_m: float = 0.6  # moving flags of detections / tracks longer than this are ignored (furniture)
+    score_half_evidence: float = 5.0  # a track's confidence is E / (E + this), E = sum of its detections' confidences (AP ranking)
     # OSNOM-style Lift-Match-Keep baseline (pipeline.tracker = "osnom"): one 3D point per object
     osnom_lambda_dist: float = 1.0  # cost per metre between the object's point and the detection's
     osnom_lambda_feat: float = 0.5  # cost weight of (1 - cosine similarity)

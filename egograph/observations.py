@@ -53,6 +53,7 @@ class TrackState:
     visible: bool  # observed in this frame
     mask_id_counts: dict[int, int] = field(default_factory=dict)  # input mask id -> pixels absorbed
     covariance: np.ndarray | None = None  # 3x3 covariance of the centre, when known
+    confidence: float | None = None  # the track's score in [0, 1) (track_score), AP's ranking
 
 
 @dataclass
@@ -137,3 +138,4 @@ class TrackSummary:
     mask_id_counts: dict[int, int]
     points: np.ndarray  # (N, 3) world points
     covariance: np.ndarray | None = None  # 3x3 of the centre
+    confidence: float | None = None  # the track's score in [0, 1) (track_score)

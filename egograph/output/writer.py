@@ -144,18 +144,19 @@ def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
             covs[k] = c
     out = []
     for k, t in enumerate(tracks):
-        out.append(
-            {
-                "id": int(t.track_id),
-                "center": centers[k],
-                "quat_wxyz": quats[k],
-                "extent": extents[k],
-                "moving": bool(t.moving),
-                "visible": bool(t.visible),
-                "mask_id": dominant_mask_id(t.mask_id_counts),
-                "cov_center": covs[k],
-            }
-        )
+        o = {
+            "id": int(t.track_id),
+            "center": centers[k],
+            "quat_wxyz": quats[k],
+            "extent": extents[k],
+            "moving": bool(t.moving),
+            "visible": bool(t.visible),
+            "mask_id": dominant_mask_id(t.mask_id_counts),
+            "cov_center": covs[k],
+        }
+        if t.confidence is not None:
+            o["confidence"] = _r(float(t.confidence), DECIMALS["score"])
+        out.append(o)
     return out
 
 
@@ -203,6 +204,7 @@ def summary_to_json(s: TrackSummary, gt_map: dict[int, int] | None, gt_masks: bo
         "quat_wxyz": _r(_quats([s.box.rotation])[0], DECIMALS["quat"]),
         "extent": _r(s.box.extent, DECIMALS["position"]),
         "cov_center": None if s.covariance is None else _r(s.covariance, DECIMALS["cov"]),
+        "confidence": None if s.confidence is None else _r(float(s.confidence), DECIMALS["score"]),
         "num_points": int(s.num_points),
         "first_seen": int(s.first_seen),
         "last_seen": int(s.last_seen),

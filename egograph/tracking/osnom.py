@@ -63,6 +63,7 @@ class OsnomTrack(Track):
         self.last_seen = max(self.last_seen, int(frame_index))
         self.seen_frames.add(int(frame_index))
         self.num_updates += 1
+        self.evidence += float(det.confidence)
         self._count_mask(det)
 
 

@@ -27,6 +27,16 @@ def blend_embedding(q_old: np.ndarray | None, q_new: np.ndarray | None, alpha: f
     return q / n if n > 0 else q
 
 
+def track_score(evidence: float, half: float) -> float:
+    """The track's confidence for ranking (AP): ``E / (E + E_half)`` with ``E`` the
+    sum of its detections' confidences (1 each in the dense variant, the lifter's in
+    the sparse one) and ``E_half`` (``tracker.score_half_evidence``) the evidence
+    that scores 0.5. Monotone in the evidence, never 1; a track seen once scores
+    low, a duplicate or spurious track ranks below the map's long-lived ones."""
+    e = max(float(evidence), 0.0)
+    return e / (e + max(float(half), 1e-12))
+
+
 def update_points(P_old: np.ndarray, P_new: np.ndarray, static: bool) -> np.ndarray:
     """Eq. 5: ``P_i^t = P_i^{t-1} u P_j^t`` if the detection is static, else ``P_j^t``
     (before re-downsampling)."""
@@ -65,6 +75,7 @@ class Track:
         self.last_seen = int(frame_index)
         self.seen_frames = FrameSet([int(frame_index)])  # intervals: a long run's tracker stays small
         self.num_updates = 1
+        self.evidence = float(detection.confidence)  # sum of the detections' confidences (track_score)
         self.embedding: np.ndarray | None = blend_embedding(None, detection.embedding, 1.0)
         self.mask_id_counts: dict[int, int] = {}
         self._count_mask(detection)
@@ -166,6 +177,7 @@ class Track:
         self.last_seen = max(self.last_seen, int(frame_index))
         self.seen_frames.add(int(frame_index))
         self.num_updates += 1
+        self.evidence += float(det.confidence)
         self._count_mask(det)
 
     def absorb_track(self, other: "Track", merge: Merge) -> None:
@@ -186,6 +198,7 @@ class Track:
         self.seen_frames |= other.seen_frames
         self.moving_frames = sorted(set(self.moving_frames) | set(other.moving_frames))
         self.num_updates += other.num_updates
+        self.evidence += other.evidence
         self.merges.append(merge)
         self.merges.extend(other.merges)
 
@@ -207,7 +220,10 @@ class Track:
                 out.append([f, f])
         return [(a, b) for a, b in out]
 
-    def state(self, frame_index: int, hold: int) -> TrackState:
+    def score(self, half: float) -> float:
+        return track_score(self.evidence, half)
+
+    def state(self, frame_index: int, hold: int, score_half: float | None = None) -> TrackState:
         return TrackState(
             track_id=self.track_id,
             box=self.box,
@@ -218,9 +234,10 @@ class Track:
             visible=frame_index in self.seen_frames,
             mask_id_counts=dict(self.mask_id_counts),
             covariance=self.covariance,
+            confidence=None if score_half is None else self.score(score_half),
         )
 
-    def summary(self, hold: int) -> TrackSummary:
+    def summary(self, hold: int, score_half: float | None = None) -> TrackSummary:
         return TrackSummary(
             track_id=self.track_id,
             box=self.box,
@@ -232,4 +249,5 @@ class Track:
             mask_id_counts=dict(self.mask_id_counts),
             points=self.points.copy(),
             covariance=self.covariance,
+            confidence=None if score_half is None else self.score(score_half),
         )

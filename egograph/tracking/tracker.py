@@ -337,7 +337,9 @@ class Tracker:
 
     def states(self, frame_index: int) -> list[TrackState]:
         """Every track's state (sorted by id) as of ``frame_index``."""
-        return [self.tracks[i].state(frame_index, self._hold) for i in sorted(self.tracks)]
+        h = self.cfg.tracker.score_half_evidence
+        return [self.tracks[i].state(frame_index, self._hold, h) for i in sorted(self.tracks)]
 
     def summaries(self) -> list[TrackSummary]:
-        return [self.tracks[i].summary(self._hold) for i in sorted(self.tracks)]
+        h = self.cfg.tracker.score_half_evidence
+        return [self.tracks[i].summary(self._hold, h) for i in sorted(self.tracks)]
