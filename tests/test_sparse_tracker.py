@@ -116,8 +116,9 @@ def test_second_part_of_an_anchored_identity_starts_no_track():
     """A split mask: two detections carry the anchor of one track. The larger is
     hard-associated; the other is left out (it would start a duplicate that can
     never merge back, being co-observed). A carried box whose anchor has no
-    track is left out too; without anchoring the part starts a track."""
-    tr = _tracker()
+    track is left out too; without anchoring, or with ``anchor_drop_split_parts``
+    off (the default, measured better), the part starts a track."""
+    tr = _tracker(anchor_drop_split_parts=True)
     tr.step(_frame(0), [_det([0, 0, 0], mask_id=1, moving=True, anchor=5)])
     held = tr.anchor_track[5]
     big = _det([0.05, 0, 0], mask_id=2, moving=True, anchor=5)
@@ -137,3 +138,9 @@ def test_second_part_of_an_anchored_identity_starts_no_track():
     tr2.step(_frame(0), [_det([0, 0, 0], mask_id=1, moving=True, anchor=5)])
     tr2.step(_frame(1), [_det([0.05, 0, 0], mask_id=2, moving=True, anchor=5), _det([3.0, 0, 0], mask_id=3, moving=True, anchor=5)])
     assert len(tr2.tracks) == 2
+    tr3 = _tracker()
+    tr3.step(_frame(0), [_det([0, 0, 0], mask_id=1, moving=True, anchor=5)])
+    part = _det([0.4, 0, 0], mask_id=3, moving=True, anchor=5)
+    part.pixel_count = 40
+    tr3.step(_frame(1), [part, _det([0.05, 0, 0], mask_id=2, moving=True, anchor=5)])
+    assert len(tr3.tracks) == 2 and tr3.num_dropped == 0 and tr3.num_hard == 1

@@ -69,7 +69,11 @@ class SparseConfig:
     anchor_overlap: float = 0.5  # |det n propagated| / |det| to hard-associate
     anchor_reacquire_overlap: float = 0.5  # a dynamic mask re-acquires an anchor that found no detection this frame at this overlap (= anchor_overlap: off; 0.2 and 0.3 measured worse)
     anchor_carry_confidence: float = 0.2  # confidence of an anchored, unlifted prompt's carried box (the previous box moved with its mask)
-    anchor_seed_frames: int = 2  # an anchor this young with no 3D box yet lifts its unlifted prompt from the pooled points (it has not moved yet)
+    # the four below (True / 2) were measured worse on the sparse bench (docs/sparse.md, "Anchoring variants")
+    anchor_seed_frames: int = 0  # an anchor this young with no 3D box yet lifts its unlifted prompt from the pooled points (0: off)
+    anchor_all_prompts: bool = False  # the associator runs on every kept prompt (False: only on the lifted ones)
+    anchor_carry_boxes: bool = False  # an anchored prompt the lifter misses gets the anchor's previous box moved with its mask
+    anchor_drop_split_parts: bool = False  # a second detection of an anchored identity in one frame starts no track (False: it goes through Eq. 4)
     lk_max_corners: int = 60
     lk_win_size: int = 15
     ransac_threshold_px: float = 2.0

@@ -138,10 +138,14 @@ class SparseFrontEnd:
                 for k, lb in zip(rows, out):
                     lifted[k] = lb
         t2 = time.perf_counter()
-        # the dynamic mask associator runs on every kept prompt, lifted or not (Sec. 3.2)
+        # the dynamic mask associator (Sec. 3.2) on the lifted prompts, or on every kept one (anchor_all_prompts)
         anchors = np.full(len(kept), -1, dtype=np.int64)
         if self.associator is not None:
-            anchors = self.associator.step(frame.index, frame.rgb, labels, kept.ids, dyn)
+            if sc.anchor_all_prompts:
+                anchors = self.associator.step(frame.index, frame.rgb, labels, kept.ids, dyn)
+            else:
+                rows = np.array([k for k, lb in enumerate(lifted) if lb is not None and lb.confidence >= sc.min_confidence], dtype=np.intp)
+                anchors[rows] = self.associator.step(frame.index, frame.rgb, labels, kept.ids[rows], dyn[rows])
         carried = self._anchor_observations(frame, labels, kept, anchors, lifted, crops, P)
         ok = [k for k, lb in enumerate(lifted) if lb is not None and (lb.confidence >= sc.min_confidence or k in carried)]
         t3 = time.perf_counter()
@@ -192,7 +196,8 @@ class SparseFrontEnd:
                              crops: list, P: np.ndarray) -> set[int]:
         """Give every anchored prompt a 3D box (Sec. 3.2: the associator's identity
         carries a held object the sparse points cannot lift), in place in ``lifted``;
-        returns the prompts whose box is carried. An anchored prompt the lifter misses
+        returns the prompts whose box is carried. With ``anchor_carry_boxes`` (off by
+        default) an anchored prompt the lifter misses
         (or lifts below ``min_confidence``) gets the anchor's latest box moved with its
         mask (:func:`~egograph.sparse.anchoring.carry_box`; at the hand's depth when MPS
         hand poses exist), confidence ``anchor_carry_confidence``; an anchor younger than
@@ -209,7 +214,7 @@ class SparseFrontEnd:
         if len(rows) == 0:
             return carried
         weak = [k for k in rows if lifted[k] is None or lifted[k].confidence < sc.min_confidence]
-        seed = [k for k in weak if int(anchors[k]) not in self._anchor_boxes
+        seed = [k for k in weak if int(anchors[k]) not in self._anchor_boxes and int(anchors[k]) in live
                 and frame.index - live[int(anchors[k])].started < sc.anchor_seed_frames]
         if seed:
             out = self.lifter.lift(frame.rgb, self.intrinsics, frame.T_world_camera, P, kept.boxes[seed],
@@ -224,7 +229,7 @@ class SparseFrontEnd:
             lb = lifted[k]
             if lb is None or lb.confidence < sc.min_confidence:
                 prev = self._anchor_boxes.get(a)
-                if prev is None:
+                if prev is None or not sc.anchor_carry_boxes:
                     continue
                 box = carry_box(prev, m, frame.T_world_camera, K, self.hand_depth(frame, kept.boxes[k]))
                 lifted[k] = LiftedBox(box, float(sc.anchor_carry_confidence), np.zeros((0, 3)))

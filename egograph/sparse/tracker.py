@@ -268,7 +268,8 @@ class SparseTracker(Tracker):
                     drop.add(j)
                 continue
             if t in used:
-                drop.add(j)
+                if self.sc.anchor_drop_split_parts:
+                    drop.add(j)
                 continue
             out.append((pos[t], j))
             used.add(t)
