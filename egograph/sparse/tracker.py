@@ -249,10 +249,11 @@ class SparseTracker(Tracker):
 
     def hard_pairs(self, ids: list[int], dets: list[Detection]) -> tuple[list[tuple[int, int]], set[int]]:
         """(track index, detection index) pairs fixed by anchors, one per track and
-        detection, and the detections left out of the geometric assignment: a second
-        detection of an identity that already has its detection this frame (a split
-        mask: a part of the anchored object, which would otherwise start a duplicate
-        track that can never merge back, being co-observed), and a carried box
+        detection, and the detections left out of the geometric assignment: with
+        ``anchor_drop_split_parts``, a second detection of an identity that already has
+        its detection this frame (a split mask: a part of the anchored object, which
+        would otherwise start a duplicate track that can never merge back, being
+        co-observed; off by default, measured worse), and a carried box
         (``SparseDetection.carried``) whose anchor is bound to no live track. A lifted
         detection is preferred over a carried one, then the larger mask."""
         pos = {t: k for k, t in enumerate(ids)}

@@ -31,8 +31,8 @@ def track_score(evidence: float, half: float) -> float:
     """The track's confidence for ranking (AP): ``E / (E + E_half)`` with ``E`` the
     sum of its detections' confidences (1 each in the dense variant, the lifter's in
     the sparse one) and ``E_half`` (``tracker.score_half_evidence``) the evidence
-    that scores 0.5. Monotone in the evidence, never 1; a track seen once scores
-    low, a duplicate or spurious track ranks below the map's long-lived ones."""
+    that scores 0.5. Monotone in the evidence, never 1: with ``E_half = 5`` a track
+    seen once at confidence 1 scores 1/6, one seen in 45 frames 0.9."""
     e = max(float(evidence), 0.0)
     return e / (e + max(float(half), 1e-12))
 
