@@ -142,6 +142,8 @@ def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
         batch = _r(np.stack([np.asarray(tracks[k].covariance, dtype=np.float64).reshape(3, 3) for k in has_cov]), DECIMALS["cov"])
         for k, c in zip(has_cov, batch):
             covs[k] = c
+    has_conf = [k for k, t in enumerate(tracks) if t.confidence is not None]
+    confs: dict[int, float] = dict(zip(has_conf, _r([float(tracks[k].confidence) for k in has_conf], DECIMALS["score"])))
     out = []
     for k, t in enumerate(tracks):
         o = {
@@ -154,8 +156,8 @@ def tracks_to_json(tracks: list[TrackState]) -> list[dict]:
             "mask_id": dominant_mask_id(t.mask_id_counts),
             "cov_center": covs[k],
         }
-        if t.confidence is not None:
-            o["confidence"] = _r(float(t.confidence), DECIMALS["score"])
+        if k in confs:
+            o["confidence"] = confs[k]
         out.append(o)
     return out
 
