@@ -104,7 +104,7 @@ def test_ply_truncated_by_a_full_disk_is_an_error_and_the_old_ply_stays(tmp_path
     check: simulate a writer that writes only half of the bytes."""
     import open3d as o3d
 
-    import egograph.output.writer as writer
+    import egograph.output.ply as ply
 
     target = tmp_path / "objects" / "3.ply"
     pts = np.random.default_rng(0).uniform(-1, 1, (500, 3))
@@ -114,8 +114,8 @@ def test_ply_truncated_by_a_full_disk_is_an_error_and_the_old_ply_stays(tmp_path
     assert counts == {"vertex": 500} and len(good) == header_len + 500 * rows["vertex"]
     assert np.allclose(np.asarray(o3d.io.read_point_cloud(str(target)).points), pts)
 
-    real = writer.ply_bytes
-    monkeypatch.setattr(writer, "ply_bytes", lambda p, c: real(p, c)[: len(real(p, c)) // 2])
+    real = ply.ply_bytes
+    monkeypatch.setattr(ply, "ply_bytes", lambda p, c: real(p, c)[: len(real(p, c)) // 2])
     with pytest.raises(OutputError) as e:
         write_points_ply(target, pts[:400], np.array([0.5, 0.2, 0.1]))
     assert e.value.path == target and "disk full" in str(e.value)
@@ -128,7 +128,7 @@ def test_ply_bytes_are_open3ds_bytes(tmp_path):
     cloud (header, doubles, colour rounding), so no run needs open3d."""
     import open3d as o3d
 
-    from egograph.output.writer import id_color, ply_bytes
+    from egograph.output.ply import id_color, ply_bytes
 
     rng = np.random.default_rng(3)
     colours = [id_color(i) for i in range(1, 40)] + [np.array([0.3, 0.0, 1.0]), np.array([0.5, 1 / 255, 0.999])]
@@ -215,12 +215,12 @@ def test_truncated_png_is_an_error_and_the_old_png_stays(tmp_path, monkeypatch):
 
 
 def test_run_fails_naming_the_ply_and_keeps_the_old_run(seq, finished, tmp_path, monkeypatch, capsys):
-    import egograph.output.writer as writer
+    import egograph.output.ply as ply
 
     out = _copy_run(finished, tmp_path)
     before = _tree(out)
-    real = writer.ply_bytes
-    monkeypatch.setattr(writer, "ply_bytes", lambda p, c: real(p, c)[:100])  # a PLY cut short
+    real = ply.ply_bytes
+    monkeypatch.setattr(ply, "ply_bytes", lambda p, c: real(p, c)[:100])  # a PLY cut short
     rc, err = _cli(capsys, "run", str(seq), "--out", str(out), "--overwrite", *FAST)
     assert rc == 2
     assert len(err) == 1 and err[0].startswith(f"egograph run: error: {out / 'objects'}/")

@@ -1,5 +1,6 @@
-"""Run outputs: the run folder writer and readers (``writer``) and exports
-(``export``). The schema is ``docs/outputs.md``."""
+"""Run outputs: the run folder writer (``writer``), its schema (``schema``),
+readers (``readers``), ``objects/*.ply`` (``ply``), ``log.txt`` (``run_log``)
+and exports (``export``). The schema is ``docs/outputs.md``."""
 
 from egograph.output.writer import (
     SCHEMA_VERSION,

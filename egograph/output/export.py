@@ -24,14 +24,18 @@ import numpy as np
 
 from egograph.errors import InputError
 from egograph.types import OrientedBox
-from egograph.output.atomic import OutputError, atomic_path, ensure_folder, native_stderr_silenced, verify_ply
-from egograph.output.writer import (
-    DECIMALS,
-    _r,
+from egograph.output.atomic import (
+    OutputError,
+    atomic_path,
     atomic_write_json,
     atomic_write_text,
+    ensure_folder,
+    native_stderr_silenced,
+    verify_ply,
+)
+from egograph.output.ply import id_color
+from egograph.output.readers import (
     check_run_complete,
-    id_color,
     read_metrics,
     read_object_points,
     read_scene,
@@ -39,6 +43,7 @@ from egograph.output.writer import (
     read_tracks,
     scene_boxes,
 )
+from egograph.output.schema import DECIMALS, _r
 
 log = logging.getLogger("egograph.output")
 
