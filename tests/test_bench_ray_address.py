@@ -41,7 +41,7 @@ def test_bench_with_an_address_where_nothing_listens_fails_fast(tmp_path):
 def test_ray_init_that_never_answers_times_out(monkeypatch):
     """A listener that is not a Ray head (accepts, never answers): ray.init
     would retry for minutes; the bench gives up at RAY_INIT_TIMEOUT_S."""
-    from egograph.bench import runner
+    from egograph.bench import executors
     from egograph.errors import ConfigError
 
     class NeverAnswers:
@@ -55,9 +55,9 @@ def test_ray_init_that_never_answers_times_out(monkeypatch):
         srv.bind(("127.0.0.1", 0))
         srv.listen(1)
         address = f"127.0.0.1:{srv.getsockname()[1]}"
-        runner._probe_ray_address(address)  # something listens: the probe passes
-        monkeypatch.setattr(runner, "RAY_INIT_TIMEOUT_S", 0.5)
+        executors._probe_ray_address(address)  # something listens: the probe passes
+        monkeypatch.setattr(executors, "RAY_INIT_TIMEOUT_S", 0.5)
         t0 = time.monotonic()
         with pytest.raises(ConfigError, match=r"could not join the Ray cluster within 0.5 s"):
-            runner._ray_init(NeverAnswers(), {"address": address}, address)
+            executors._ray_init(NeverAnswers(), {"address": address}, address)
         assert time.monotonic() - t0 < 5

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from egograph.bench import runner
+from egograph.bench import jobs, results
 from egograph.bench import run_suite
 
 REPO = Path(__file__).resolve().parents[1]
@@ -115,10 +115,10 @@ def fakes(tmp_path, monkeypatch):
         Path(path).write_bytes(b"png")
 
     FAIL = {"on": False}
-    monkeypatch.setattr(runner, "_synth_generate", generate)
-    monkeypatch.setattr(runner, "_run_sequence", run_sequence)
-    monkeypatch.setattr(runner, "_evaluate_run", evaluate_run)
-    monkeypatch.setattr(runner, "_plotters", lambda: (plot_curves, plot_thresholds))
+    monkeypatch.setattr(jobs, "_synth_generate", generate)
+    monkeypatch.setattr(jobs, "_run_sequence", run_sequence)
+    monkeypatch.setattr(jobs, "_evaluate_run", evaluate_run)
+    monkeypatch.setattr(results, "_plotters", lambda: (plot_curves, plot_thresholds))
     suite = tmp_path / "fake.toml"
     suite.write_text(SUITE)
     return SimpleNamespace(suite=suite, log=log, plots=plots, fail=FAIL)

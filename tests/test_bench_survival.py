@@ -7,7 +7,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from egograph.bench import COLUMNS, format_table, run_suite
-from egograph.bench import runner
+from egograph.bench import jobs, results
 from egograph.bench.table import sum_survival
 
 REPO = Path(__file__).resolve().parents[1]
@@ -84,11 +84,11 @@ def test_suite_sums_survival_over_sequences(tmp_path, monkeypatch):
         n, e, s = COUNTS[(Path(run) / "which").read_text()]
         return {"interactions": n, "evaluated": e, "survived": s, "details": []}
 
-    monkeypatch.setattr(runner, "_synth_generate", generate)
-    monkeypatch.setattr(runner, "_run_sequence", run_sequence)
-    monkeypatch.setattr(runner, "_evaluate_run", evaluate_run)
-    monkeypatch.setattr(runner, "_held_id_survival", survival)
-    monkeypatch.setattr(runner, "_plotters", lambda: None)
+    monkeypatch.setattr(jobs, "_synth_generate", generate)
+    monkeypatch.setattr(jobs, "_run_sequence", run_sequence)
+    monkeypatch.setattr(jobs, "_evaluate_run", evaluate_run)
+    monkeypatch.setattr(jobs, "_held_id_survival", survival)
+    monkeypatch.setattr(results, "_plotters", lambda: None)
     suite = tmp_path / "s.toml"
     suite.write_text(SUITE)
     res = run_suite(suite, out=tmp_path / "out", workers=1, progress=False)
