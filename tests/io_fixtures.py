@@ -3,13 +3,15 @@
 - ``adt_converted``: the real ADT sample converted once per session (seconds).
 - ``adt_memory``: the same frames as the converter produces them in memory.
 - :func:`write_tiny_sequence`: a hand-made valid 3-frame sequence (16x12), the
-  base of the bad-input tests.
+  base of the bad-input tests; ``tiny_base`` is it written once per test
+  module, ``tiny`` a fresh copy of it per test (to damage).
 
 Import the fixtures into a test module with ``from io_fixtures import ...``.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -81,4 +83,18 @@ def write_tiny_sequence(root: Path) -> Path:
             }
             visible = {1: 48, 2: 9}
             w.write_frame(frame, gt=GroundTruthFrame(i, frame.timestamp_ns, boxes, visible), pred_mask=mask.astype(np.int32))
+    return root
+
+
+@pytest.fixture(scope="module")
+def tiny_base(tmp_path_factory):
+    """:func:`write_tiny_sequence`, written once per test module (do not modify it)."""
+    return write_tiny_sequence(tmp_path_factory.mktemp("tiny") / "base")
+
+
+@pytest.fixture
+def tiny(tiny_base, tmp_path):
+    """A copy of ``tiny_base`` of this test's own, to damage."""
+    root = tmp_path / "seq"
+    shutil.copytree(tiny_base, root)
     return root

@@ -13,7 +13,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from io_fixtures import TINY_K, write_tiny_sequence
+from io_fixtures import TINY_K, tiny, tiny_base  # noqa: F401  (fixtures)
 
 from egograph.errors import InputError
 from egograph.io.sequence import open_sequence
@@ -21,18 +21,6 @@ from egograph.io.validate import validate_sequence
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "dense.toml"
-
-
-@pytest.fixture(scope="module")
-def tiny_base(tmp_path_factory):
-    return write_tiny_sequence(tmp_path_factory.mktemp("tiny") / "base")
-
-
-@pytest.fixture
-def tiny(tiny_base, tmp_path):
-    root = tmp_path / "seq"
-    shutil.copytree(tiny_base, root)
-    return root
 
 
 @pytest.fixture(scope="module")

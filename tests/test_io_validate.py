@@ -4,28 +4,15 @@ validate_sequence lists every problem of a folder at once."""
 from __future__ import annotations
 
 import json
-import shutil
 
 import cv2
 import numpy as np
 import pytest
-from io_fixtures import TINY_N, tiny_mask, write_tiny_sequence
+from io_fixtures import TINY_N, tiny, tiny_base, tiny_mask  # noqa: F401  (fixtures)
 
 from egograph.errors import InputError
 from egograph.io.sequence import open_sequence
 from egograph.io.validate import validate_sequence
-
-
-@pytest.fixture(scope="module")
-def tiny_base(tmp_path_factory):
-    return write_tiny_sequence(tmp_path_factory.mktemp("tiny") / "base")
-
-
-@pytest.fixture
-def tiny(tiny_base, tmp_path):
-    root = tmp_path / "seq"
-    shutil.copytree(tiny_base, root)
-    return root
 
 
 def _set_pose_line(root, frame: int, text: str) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from run_helpers import crash_after_line
 
 from egograph.config import load_config
 from egograph.errors import InputError
@@ -86,22 +87,6 @@ def seq(tmp_path_factory) -> Path:
     return root
 
 
-def _crash_at(monkeypatch, line: int, run) -> None:
-    from egograph.output import writer
-
-    orig = writer.RunWriter.write_frame
-
-    def crash(self, result):
-        orig(self, result)
-        if self.frames_written == line:
-            raise KeyboardInterrupt("simulated crash")
-
-    monkeypatch.setattr(writer.RunWriter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        run()
-    monkeypatch.setattr(writer.RunWriter, "write_frame", orig)
-
-
 def _outputs(run: Path) -> dict[str, bytes]:
     files = {n: (run / n).read_bytes() for n in ("tracks.jsonl", "scene.json")}
     files.update({p.name: p.read_bytes() for p in sorted((run / "objects").glob("*.ply"))})
@@ -113,7 +98,7 @@ def test_resume_never_unpickles_and_is_bit_identical(seq, variant, tmp_path, mon
     cfg = load_config(REPO / "configs" / f"{variant}.toml", SETS)
     run_sequence(seq, cfg, tmp_path / "ref", progress=False)
     out = tmp_path / "run"
-    _crash_at(monkeypatch, 9, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
+    crash_after_line(monkeypatch, 9, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
     state = (out / ck.CHECKPOINT_DIR / ck.STATE_FILE).read_bytes()
     assert state.startswith(b'{"format": "egograph-checkpoint"') and not (out / ck.CHECKPOINT_DIR / "state.pkl").exists()
 
@@ -130,7 +115,7 @@ def test_resume_never_unpickles_and_is_bit_identical(seq, variant, tmp_path, mon
 def test_old_pickled_checkpoint_is_refused_with_the_format_change(seq, tmp_path, monkeypatch):
     cfg = load_config(REPO / "configs" / "dense.toml", SETS)
     out = tmp_path / "run"
-    _crash_at(monkeypatch, 6, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
+    crash_after_line(monkeypatch, 6, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
     d = out / ck.CHECKPOINT_DIR
     (d / ck.STATE_FILE).unlink()
     (d / ck.LEGACY_STATE_FILE).write_bytes(pickle.dumps({"version": 1}))
@@ -146,7 +131,7 @@ def test_a_forged_state_with_a_valid_checksum_is_still_checked(seq, tmp_path, mo
 
     cfg = load_config(REPO / "configs" / "dense.toml", SETS)
     out = tmp_path / "run"
-    _crash_at(monkeypatch, 6, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
+    crash_after_line(monkeypatch, 6, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=4))
     p = out / ck.CHECKPOINT_DIR / ck.STATE_FILE
     header, payload = split_state(p.read_bytes())
     tree, arrays = split_blob(payload)

@@ -15,6 +15,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from run_helpers import crash_after_line
 
 from egograph.cli import main as cli_main
 from egograph.config import load_config
@@ -131,7 +132,7 @@ def test_kill_while_writing_a_checkpoint_keeps_the_previous_one(seq, tmp_path, t
 def test_crash_then_resume_in_process(seq, mode, tmp_path, tmp_path_factory, monkeypatch):
     """An exception out of the run after frame 13 (a crash), then resume."""
     out = tmp_path / "run"
-    _crash_at(monkeypatch, 13, lambda: run_sequence(seq, _cfg(mode), out, progress=False, checkpoint_every=6))
+    crash_after_line(monkeypatch, 13, lambda: run_sequence(seq, _cfg(mode), out, progress=False, checkpoint_every=6))
     assert has_checkpoint(out)
     run_sequence(seq, _cfg(mode), out, progress=False, resume=True)
     assert _outputs(out) == reference(seq, mode, tmp_path_factory)
@@ -146,26 +147,9 @@ def test_resume_with_lookahead_motion_and_osnom(seq, tmp_path, monkeypatch):
     out = tmp_path / "run"
     # lookahead Dt = 10: line 7 (frame 6) comes out at input frame 15, after the
     # checkpoint at input frame 8 that holds 8 buffered frames and no line yet
-    _crash_at(monkeypatch, 7, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=8))
+    crash_after_line(monkeypatch, 7, lambda: run_sequence(seq, cfg, out, progress=False, checkpoint_every=8))
     run_sequence(seq, cfg, out, progress=False, resume=True)
     assert _outputs(out) == _outputs(tmp_path / "ref")
-
-
-def _crash_at(monkeypatch, line: int, run) -> None:
-    """Run ``run()`` with the writer raising right after tracks line ``line``."""
-    from egograph.output import writer
-
-    orig = writer.RunWriter.write_frame
-
-    def crash(self, result):
-        orig(self, result)
-        if self.frames_written == line:
-            raise KeyboardInterrupt("simulated crash")
-
-    monkeypatch.setattr(writer.RunWriter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        run()
-    monkeypatch.setattr(writer.RunWriter, "write_frame", orig)
 
 
 def test_checkpointing_does_not_change_outputs_and_runs_are_deterministic(seq, tmp_path, tmp_path_factory):
@@ -178,20 +162,8 @@ def test_checkpointing_does_not_change_outputs_and_runs_are_deterministic(seq, t
 
 
 def test_resume_refuses_a_checkpoint_of_another_config(seq, tmp_path, monkeypatch):
-    from egograph.output import writer
-
     out = tmp_path / "run"
-    orig = writer.RunWriter.write_frame
-
-    def crash(self, result):
-        orig(self, result)
-        if self.frames_written == 9:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(writer.RunWriter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        run_sequence(seq, _cfg("online"), out, progress=False, checkpoint_every=4)
-    monkeypatch.setattr(writer.RunWriter, "write_frame", orig)
+    crash_after_line(monkeypatch, 9, lambda: run_sequence(seq, _cfg("online"), out, progress=False, checkpoint_every=4))
     lines = (out / "tracks.jsonl").read_bytes()
     other = load_config(CONFIG, {**SETS, "pipeline.mode": "online", "association.max_cost": 1.5})
     with pytest.raises(InputError, match="another sequence, frame count, mode or config"):
@@ -213,20 +185,8 @@ def test_resume_without_checkpoint_starts_from_the_first_frame(seq, tmp_path, tm
 
 
 def test_truncated_journal_is_a_clear_error(seq, tmp_path, monkeypatch):
-    from egograph.output import writer
-
     out = tmp_path / "run"
-    orig = writer.RunWriter.write_frame
-
-    def crash(self, result):
-        orig(self, result)
-        if self.frames_written == 10:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(writer.RunWriter, "write_frame", crash)
-    with pytest.raises(KeyboardInterrupt):
-        run_sequence(seq, _cfg("online"), out, progress=False, checkpoint_every=4)
-    monkeypatch.setattr(writer.RunWriter, "write_frame", orig)
+    crash_after_line(monkeypatch, 10, lambda: run_sequence(seq, _cfg("online"), out, progress=False, checkpoint_every=4))
     journal = out / CHECKPOINT_DIR / JOURNAL_FILE
     os.truncate(journal, journal.stat().st_size // 3)
     with pytest.raises(InputError, match="backend journal has"):
