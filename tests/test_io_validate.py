@@ -35,21 +35,24 @@ def test_valid_tiny_sequence_has_no_problems(tiny_base):
     assert f.depth[0, 0] == pytest.approx(1.5) and f.points_world.shape == (5, 3)
 
 
+def _reader_and_validator_say(root, frame: int, msg: str) -> None:
+    """Reading ``frame`` raises exactly ``msg``, and the validator lists ``msg`` and nothing else."""
+    with pytest.raises(InputError) as ei:
+        open_sequence(root).frame(frame)
+    assert str(ei.value) == msg
+    assert validate_sequence(root) == [msg]
+
+
 def test_missing_file(tiny):
     (tiny / "rgb" / "000001.png").unlink()
-    with pytest.raises(InputError) as ei:
-        open_sequence(tiny).frame(1)
-    assert str(ei.value) == f"{tiny / 'rgb' / '000001.png'}, frame 1: file is missing"
-    assert validate_sequence(tiny) == [f"{tiny / 'rgb' / '000001.png'}, frame 1: file is missing"]
+    _reader_and_validator_say(tiny, 1, f"{tiny / 'rgb' / '000001.png'}, frame 1: file is missing")
 
 
 def test_wrong_image_size(tiny):
     cv2.imwrite(str(tiny / "depth" / "000002.png"), np.zeros((10, 10), np.uint16))
-    msg = f"{tiny / 'depth' / '000002.png'}, frame 2: image is 10x10 but intrinsics.json says 16x12"
-    with pytest.raises(InputError) as ei:
-        open_sequence(tiny).frame(2)
-    assert str(ei.value) == msg
-    assert validate_sequence(tiny) == [msg]
+    _reader_and_validator_say(
+        tiny, 2, f"{tiny / 'depth' / '000002.png'}, frame 2: image is 10x10 but intrinsics.json says 16x12"
+    )
 
 
 def test_non_monotonic_timestamps(tiny):
@@ -80,11 +83,9 @@ def test_nan_pose(tiny):
 
 def test_truncated_png(tiny):
     _truncate(tiny / "masks" / "000000.png")
-    msg = f"{tiny / 'masks' / '000000.png'}, frame 0: cannot decode image (corrupt or truncated file)"
-    with pytest.raises(InputError) as ei:
-        open_sequence(tiny).frame(0)
-    assert str(ei.value) == msg
-    assert validate_sequence(tiny) == [msg]
+    _reader_and_validator_say(
+        tiny, 0, f"{tiny / 'masks' / '000000.png'}, frame 0: cannot decode image (corrupt or truncated file)"
+    )
 
 
 def test_mask_id_not_in_instances_and_visible_mismatch(tiny):
