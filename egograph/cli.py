@@ -122,6 +122,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     overrides = dict(args.set or [])
     if args.mode:
         overrides["pipeline.mode"] = args.mode
+    if args.sequential:
+        overrides["pipeline.frontend_process"] = "off"
     cfg = load_config(args.config, overrides)
     summary = run_sequence(
         args.seq,
@@ -234,6 +236,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--frames", type=_positive_int, default=None, help="process only the first N frames")
     s.add_argument("--set", type=_override, action="append", metavar="SECTION.KEY=VALUE", help="override a config value")
     s.add_argument("--checkpoint-every", type=_positive_int, default=None, metavar="N", help="save resumable state every N frames")
+    s.add_argument("--sequential", action="store_true",
+                   help="run the front end in this process (pipeline.frontend_process = off; same outputs, slower on 2+ cores)")
     g = s.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true", help="continue the unfinished run in --out from its last checkpoint")
     g.add_argument("--overwrite", action="store_true",

@@ -221,6 +221,7 @@ class PipelineConfig:
     mask_dir: str = "masks"  # the sequence's folder of instance masks (masks_pred: predicted ones)
     seed: int = 0  # not read by the pipeline (it is deterministic); kept so configs that set it load
     write_points: bool = True  # write each object's points (RUN/objects/N.ply) beside its box
+    frontend_process: str = "auto"  # "auto" (the dense front end in a worker process when this process has >= 2 cores) | "on" | "off" (one process; `egograph run --sequential`); same outputs either way
 
 
 @dataclass

@@ -74,6 +74,7 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("pipeline.mode", Rule(choices=("heuristic", "online", "online-slam", "offline"))),
     ("pipeline.tracker", Rule(choices=("egotrack3d", "osnom"))),
     ("pipeline.variant", Rule(choices=("dense", "sparse"))),
+    ("pipeline.frontend_process", Rule(choices=("auto", "on", "off"))),
     ("motion.mode", Rule(choices=("causal", "lookahead"))),
     ("motion.tracker", Rule(choices=("lk", "dis", "lk+dis", "cotracker3"))),
     ("motion.aggregate", Rule(choices=("per_step", "stepwise", "points"))),

@@ -184,7 +184,7 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
     if loaded is not None:
         writer.frames_written = loaded.tracks_lines
     t_start = time.perf_counter()
-    reader = None  # the frames, decoded ahead on a second core (egograph/io/prefetch.py)
+    reader = None  # the frames, read (and prepared) ahead on a second core (_frame_source)
     try:
         if every and estimator is not None:
             jpath = ckpt.checkpoint_dir(out) / ckpt.JOURNAL_FILE
@@ -220,15 +220,12 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
             for k, v in result.timings_ms.items():
                 state.sums[k] = state.sums.get(k, 0.0) + v
 
-        from egograph.io.prefetch import prefetched
-
-        reader = prefetched(seq, range(state.next_input, n))
+        reader, push = _frame_source(seq, cfg, mapper, range(state.next_input, n), every)
         for i in _progress(range(state.next_input, n), n - state.next_input, progress, seq.name):
             frame, why = read_frame(reader, i)
             if frame is not None:
-                frame = mapper.localise(frame)
                 try:
-                    ready = [(f, d, dict(frontend.last_timings_ms or {})) for f, d in frontend.push(frame)]
+                    ready = [(f, d, dict(frontend.last_timings_ms or {})) for f, d in push(frame)]
                 except InputError as e:  # frame-local: the front end rejected the frame (nothing buffered)
                     log.warning("%s: frame skipped", _named(e, seq.root, i))
                     ready, why = [], str(e)
@@ -308,6 +305,38 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
             journal.close()
         writer.close()
     return summary
+
+
+def _frame_source(seq, cfg: Config, mapper, indices: range, checkpoint_every: int | None):
+    """``(reader, push)``: ``read_frame(reader, i)`` reads frame ``i`` and
+    ``push(frame)`` is the front end's ``push`` of it. With
+    ``pipeline.frontend_process`` (:func:`egograph.frontend.parallel.use_process`)
+    a worker process reads and prepares the frames ahead of the tracker
+    (:class:`~egograph.frontend.parallel.FrontEndProcess`); else a reader
+    thread reads them ahead (:func:`egograph.io.prefetch.prefetched`) and
+    the front end runs here. Both give the same outputs. The worker is not
+    used where the front end's input depends on the back end (a camera
+    predicted by loop closure, ``localise``), nor with checkpoints (they
+    save the front end's state in this process), nor for the sparse variant."""
+    from egograph.frontend.parallel import use_process
+
+    frontend = mapper.frontend
+    if use_process(cfg.pipeline.frontend_process):
+        from egograph.frontend.frontend import FrontEnd
+
+        why = ("the sparse variant" if type(frontend) is not FrontEnd
+               else "checkpoints" if checkpoint_every
+               else "cameras predicted by the back end" if getattr(mapper.estimator, "predict_pose", None) is not None
+               else None)
+        if why is None:
+            from egograph.frontend.parallel import FrontEndProcess
+
+            worker = FrontEndProcess(seq, cfg, indices)
+            return worker, lambda frame: worker.push(mapper.frontend, frame)
+        log.info("front end in this process (pipeline.frontend_process: not with %s)", why)
+    from egograph.io.prefetch import prefetched
+
+    return prefetched(seq, indices), lambda frame: mapper.frontend.push(mapper.localise(frame))
 
 
 #: what a GTSAM/numpy fault inside an estimator update raises

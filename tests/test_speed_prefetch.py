@@ -87,7 +87,8 @@ def test_run_outputs_are_byte_identical_with_and_without_the_reader_thread(tmp_p
     seq = tmp_path / "seq"
     generate("tiny", 1, seq, frames=16, size=(64, 64), progress=False)
     (sorted((seq / "rgb").iterdir())[5]).write_bytes(b"not a png")  # a skipped frame on the way
-    cfg = load_config(REPO / "configs" / "dense.toml", {"pipeline.mode": mode, "appearance.embedder": "histhog"})
+    cfg = load_config(REPO / "configs" / "dense.toml", {"pipeline.mode": mode, "appearance.embedder": "histhog",
+                                                        "pipeline.frontend_process": "off"})  # the thread, in this process
     runs = {}
     started = []
     real_init = PrefetchedSequence.__init__

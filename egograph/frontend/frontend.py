@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Any, Iterable, Iterator
 
 import numpy as np
 
@@ -55,6 +56,19 @@ def check_frame(frame: Frame, intrinsics: CameraIntrinsics, source: str | Path |
     why = is_valid_pose(frame.T_world_camera)
     if why is not None:
         raise InputError(f"camera pose: {why}", source, frame.index)
+
+
+@dataclass
+class Prepared:
+    """One frame after :meth:`FrontEnd.prepare`: its detections (no motion
+    scores yet), the stage times, and the motion detector's record of it."""
+
+    frame: Frame
+    detections: list[Detection]
+    timings_ms: dict[str, float]
+    cpu_ms: dict[str, float]
+    motion_rec: Any = None  # egograph.frontend.motion._Rec, None without motion detection
+    after_frame: int | None = None  # the frame whose record motion_rec was prepared after
 
 
 def _mask_crops(masks: MaskFilterResult, rows: list[int]) -> list[np.ndarray]:
@@ -170,17 +184,41 @@ class FrontEnd:
         ready (the frame itself, or with a look-ahead window an older one).
         Between calls every buffered frame lives on the instance, so a front
         end can be checkpointed (pickled) between two pushes."""
+        last = self.motion._recs[-1] if self.motion is not None and self.motion._recs else None
+        yield from self.push_prepared(self.prepare(frame, last))
+
+    def prepare(self, frame: Frame, last_rec=None) -> Prepared:
+        """The per-frame work that does not depend on the tracker: filter,
+        lift, box, embed, and the motion detector's record of the frame
+        (:meth:`MotionDetector.prepare`, its points tracked from ``last_rec``,
+        the record prepared for the previous frame). Raises
+        :class:`InputError` for a frame to reject; nothing changes then.
+        ``egograph run`` calls it in a worker process ahead of the tracker
+        (:mod:`egograph.frontend.parallel`); :meth:`push_prepared` does the rest."""
+        dets, timings, edges = self.detect(frame)
+        cpu = dict(self._detect_cpu_ms)
+        if self.motion is None:
+            return Prepared(frame, dets, {**timings, "motion": 0.0}, {**cpu, "motion": 0.0})
+        t0, c0 = time.perf_counter(), time.process_time()
+        rec = self.motion.prepare(frame, edges, last_rec)
+        timings["motion"] = (time.perf_counter() - t0) * 1e3
+        cpu["motion"] = (time.process_time() - c0) * 1e3
+        return Prepared(frame, dets, timings, cpu, rec, None if last_rec is None else int(last_rec.frame.index))
+
+    def push_prepared(self, prep: Prepared) -> Iterator[tuple[Frame, list[Detection]]]:
+        """:meth:`push` from the result of :meth:`prepare`: the motion scores
+        (they read the tracker's labels of earlier frames, :meth:`label_masks`)
+        and the frames now ready."""
         if not hasattr(self, "_pending"):
             self.reset()
-        dets, timings, edges = self.detect(frame)
+        frame, dets, timings, cpu = prep.frame, prep.detections, prep.timings_ms, prep.cpu_ms
         if self.motion is None:
-            timings["motion"] = 0.0
-            yield self._emit((frame, dets, timings, {**self._detect_cpu_ms, "motion": 0.0}))
+            yield self._emit((frame, dets, timings, cpu))
             return
         t0, c0 = time.perf_counter(), time.process_time()
-        ready = self.motion.push(frame, edges)
-        timings["motion"] = (time.perf_counter() - t0) * 1e3
-        cpu = {**self._detect_cpu_ms, "motion": (time.process_time() - c0) * 1e3}
+        ready = self.motion.push_prepared(prep.motion_rec, prep.after_frame)
+        timings["motion"] += (time.perf_counter() - t0) * 1e3
+        cpu["motion"] += (time.process_time() - c0) * 1e3
         self._pending.append((frame, dets, timings, cpu))
         for scored_frame, scores in ready:
             yield from self._release(self._pending, scored_frame, scores, self._emit)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -95,6 +96,16 @@ def _relabelled(own: np.ndarray, keys: np.ndarray, vals: np.ndarray) -> np.ndarr
     own = np.asarray(own, np.int64)
     mapped = map_ids(own, keys, vals)
     return np.where(mapped != 0, mapped, own)
+
+
+_WINDOW_END = object()  # _advance_chains: the window's last record
+
+
+def _chain_rows(prev_ids: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row of each chain ``ids`` in ``prev_ids`` (both sorted, ``prev_ids``
+    non-empty) and whether it is there."""
+    pos = np.clip(np.searchsorted(prev_ids, ids), 0, len(prev_ids) - 1)
+    return pos, prev_ids[pos] == ids
 
 
 def _gray(rgb: np.ndarray) -> np.ndarray:
@@ -155,6 +166,13 @@ class MotionDetector:
         ox, oy = np.meshgrid(o * W / N, o * H / N)
         order = np.argsort(np.hypot(ox, oy).ravel(), kind="stable")
         self._seed_offsets = np.stack([ox.ravel(), oy.ravel()], axis=1)[order].astype(np.float32)  # (S*S, 2)
+
+    @property
+    def scores_from_chains(self) -> bool:
+        """Scores from the chains' displacements cached at push time alone
+        (incremental tracker, ``per_step``): a pushed frame's images (grey,
+        depth, mask) are never read again."""
+        return self.incremental and self.cfg.aggregate == "per_step"
 
     # ---------------------------------------------------------------- helpers
 
@@ -238,14 +256,16 @@ class MotionDetector:
             good = np.isfinite(uv).all(axis=1) & (z > 1e-6)
         return np.where(good[:, None], uv, xy).astype(np.float32)
 
-    def _advance_chains(self, rec: _Rec) -> None:
-        """Incremental mode: move the previous frame's chains into ``rec``,
-        drop duplicates per grid cell (the oldest chain wins), drop chains
-        that left the working depth range, re-seed empty cells."""
+    def _advance_chains(self, rec: _Rec, prev: Any = _WINDOW_END) -> None:
+        """Incremental mode: move the chains of ``prev`` (the previous frame's
+        record; by default the window's last) into ``rec``, drop duplicates
+        per grid cell (the oldest chain wins), drop chains that left the
+        working depth range, re-seed empty cells."""
+        if prev is _WINDOW_END:
+            prev = self._recs[-1] if self._recs else None
         ids = np.zeros(0, np.int64)
         xy = np.zeros((0, 2), np.float32)
-        if self._recs and len(self._recs[-1].ids):
-            prev = self._recs[-1]
+        if prev is not None and len(prev.ids):
             guess = self._reproject(prev.P, prev.xy, rec.frame.T_world_camera)
             xy1, ok = self.tracker.step(prev.gray, rec.gray, prev.xy, guess)  # type: ignore[attr-defined]
             ids, xy = prev.ids[ok], np.asarray(xy1, np.float32)[ok]
@@ -266,8 +286,8 @@ class MotionDetector:
         rec.ids = np.concatenate([ids, new_ids])
         rec.xy = np.concatenate([xy, seeds]).astype(np.float32)
         rec.z, rec.P, rec.own = self._sample(rec, rec.xy)
-        if self.cfg.aggregate == "per_step" and self._recs:
-            self._step_from(self._recs[-1], rec)
+        if self.cfg.aggregate == "per_step" and prev is not None:
+            self._step_from(prev, rec)
 
     def _step_from(self, prev: _Rec, rec: _Rec) -> None:
         """Each chain's displacement from ``prev`` to ``rec`` (computed once,
@@ -278,8 +298,7 @@ class MotionDetector:
         rec.step_prev_own = np.zeros(K, np.int64)
         if K == 0 or len(prev.ids) == 0:
             return
-        pos = np.clip(np.searchsorted(prev.ids, rec.ids), 0, len(prev.ids) - 1)
-        hit = prev.ids[pos] == rec.ids
+        pos, hit = _chain_rows(prev.ids, rec.ids)
         dp = rec.P - prev.P[pos]
         length = np.linalg.norm(dp, axis=1)
         lim = self.cfg.max_point_depth_m
@@ -401,15 +420,41 @@ class MotionDetector:
 
     def push(self, frame: Frame, edges: np.ndarray | None = None) -> list[tuple[Frame, dict[int, MotionScore]]]:
         """Add the next frame; ``edges`` may pass a precomputed depth-edge image."""
-        if self._recs and frame.index <= self._recs[-1].frame.index:
+        prev = self._recs[-1] if self._recs else None
+        return self.push_prepared(self.prepare(frame, edges, prev), None if prev is None else prev.frame.index)
+
+    def prepare(self, frame: Frame, edges: np.ndarray | None = None, prev: _Rec | None = None) -> _Rec:
+        """The part of :meth:`push` that does not depend on the tracker: the
+        frame's record, and in incremental mode its point chains advanced
+        from ``prev`` (the record prepared for the previous frame; the LK
+        step, the re-seeding, the displacements). ``egograph run`` may call
+        it in a worker process (:mod:`egograph.frontend.parallel`), ahead of
+        the tracker: nothing it computes reads the tracker's labels
+        (:meth:`relabel` only renames non-zero mask ids, and the one value
+        that carries them, each chain's mask in the previous frame, is read
+        again from the window in :meth:`push_prepared`)."""
+        if prev is not None and frame.index <= prev.frame.index:
             raise InputError(
-                f"frames must arrive in increasing order (got {frame.index} after {self._recs[-1].frame.index})",
+                f"frames must arrive in increasing order (got {frame.index} after {prev.frame.index})",
                 None,
                 frame.index,
             )
         rec = self._make_rec(frame, edges)
         if self.incremental:
-            self._advance_chains(rec)
+            self._advance_chains(rec, prev)
+        return rec
+
+    def push_prepared(self, rec: _Rec, prev_index: int | None) -> list[tuple[Frame, dict[int, MotionScore]]]:
+        """Add a record from :meth:`prepare` (prepared after the frame
+        ``prev_index``, which must be the last one pushed) and score what is ready."""
+        last = self._recs[-1].frame.index if self._recs else None
+        if last != prev_index:
+            raise RuntimeError(f"motion record of frame {rec.frame.index} was prepared after frame {prev_index}, "
+                               f"but the window ends at frame {last}")
+        if self._recs and rec.step_prev_own is not None and len(rec.ids) and len(self._recs[-1].ids):
+            prev = self._recs[-1]  # its mask ids as the tracker has relabelled them by now
+            pos, hit = _chain_rows(prev.ids, rec.ids)
+            rec.step_prev_own = np.where(hit, prev.own[pos], 0).astype(np.int64)
         self._recs.append(rec)
         L = self.cfg.window + 1  # Dt displacements
         while len(self._recs) > L:
@@ -437,7 +482,8 @@ class MotionDetector:
             keys = np.array(sorted(track_of_mask), dtype=np.int64)
             vals = np.array([track_label(track_of_mask[int(m)]) for m in keys], dtype=np.int64)
             rec.own = _relabelled(rec.own, keys, vals)
-            rec.owner_img = _relabelled(rec.owner_img, keys, vals)
+            if not self.scores_from_chains:  # else the image of a pushed frame is never read again
+                rec.owner_img = _relabelled(rec.owner_img, keys, vals)
             if k + 1 < len(self._recs) and self._recs[k + 1].step_prev_own is not None:
                 nxt = self._recs[k + 1]
                 nxt.step_prev_own = _relabelled(nxt.step_prev_own, keys, vals)
