@@ -152,3 +152,15 @@ def test_fresh_ids_in_every_frame_give_the_same_map_and_motion(tiny):
     assert moving_gt, "the tiny sequence has a moved object: some detections must be flagged moving"
     assert moving_pf == moving_gt
     assert boxes_pf == boxes_gt
+
+
+def test_pair_votes_equal_unique_over_rows():
+    from egograph.frontend.mask_links import _pair_votes
+
+    rng = np.random.default_rng(3)
+    for K in (1, 7, 500):
+        a = rng.choice(np.array([-9, -1, 3, 5, 2**62, -(2**62)], np.int64), K)
+        b = rng.choice(np.array([-4, 1, 8, 2**61 + 7], np.int64), K)
+        want, votes = np.unique(np.stack([a, b], axis=1), axis=0, return_counts=True)
+        got, got_votes = _pair_votes(a, b)
+        assert got.dtype == np.int64 and np.array_equal(got, want) and np.array_equal(got_votes, votes)
