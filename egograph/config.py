@@ -111,6 +111,7 @@ class TrackerConfig:
     """Eq. 5-6 and track bookkeeping."""
 
     max_points_per_track: int = 20000  # cap on a track's point set P_i (evenly subsampled)
+    box_max_points: int = 0  # BOX_PCA of a track (Eq. 5) over at most this many of its points (an even stride of P_i; 0 = all: exact). 4096 changed PCL avg by -1.2 on a 120-frame demo (benchmarks/RESULTS.md)
     merge: bool = True  # merge duplicate tracks (Eq. 6)
     merge_voxel_size_m: float = 0.03  # voxels V(P) of Eq. 6
     merge_tau: float = 0.001  # tau of Eq. 6 (its ratio is at most |V_small| / (|V_small| + |V_big|); docs/tracking.md)

@@ -58,13 +58,15 @@ def box_pca(
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
         raise ValueError(f"box_pca needs (N, 3) points with N >= 1, got shape {P.shape}")
-    finite = np.all(np.isfinite(P), axis=1)
-    P = P[finite]
+    finite = None if np.isfinite(P).all() else np.all(np.isfinite(P), axis=1)  # (no copy when all are finite)
+    if finite is not None:
+        P = P[finite]
     if len(P) == 0:
         raise ValueError("box_pca: no finite points")
     w = None
     if weights is not None:
-        w = np.asarray(weights, dtype=np.float64).ravel()[finite]
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        w = w if finite is None else w[finite]
         if not (np.all(np.isfinite(w)) and np.all(w >= 0) and w.sum() > 0):
             w = None
     mean = P.mean(axis=0) if w is None else (w @ P) / w.sum()

@@ -37,6 +37,19 @@ def track_score(evidence: float, half: float) -> float:
     return e / (e + max(float(half), 1e-12))
 
 
+def box_sample(points: np.ndarray, cap: int) -> np.ndarray:
+    """The points BOX_PCA reads of a track's P_i: all of them up to ``cap``
+    (``tracker.box_max_points``; 0 = no cap), else every k-th with
+    ``k = ceil(n / cap)``. P_i is in voxel-key order (x, then y, then z), so
+    the stride samples the whole cloud evenly; the PCA axes and the trimmed
+    quantiles of a cloud of tens of thousands of voxels barely move, and a
+    big track's box costs O(cap) instead of O(n) at every absorb."""
+    n = len(points)
+    if cap <= 0 or n <= cap:
+        return points
+    return points[:: -(-n // cap)]
+
+
 def update_points(P_old: np.ndarray, P_new: np.ndarray, static: bool) -> np.ndarray:
     """Eq. 5: ``P_i^t = P_i^{t-1} u P_j^t`` if the detection is static, else ``P_j^t``
     (before re-downsampling)."""
@@ -64,8 +77,10 @@ class Track:
         outlier_quantile: float = 0.02,
         min_extent: float = 0.005,
         max_moving_extent: float = float("inf"),
+        box_points: int = 0,
     ):
         self.track_id = int(track_id)
+        self.box_points = int(box_points)  # BOX_PCA over at most this many of P_i (an even stride; 0 = all)
         self.max_moving_extent = float(max_moving_extent)
         self.voxel_size = float(voxel_size)
         self.max_points = int(max_points)
@@ -91,11 +106,14 @@ class Track:
             self.moving_frames.append(int(frame_index))
 
     # ------------------------------------------------------------------ geometry
-    def _set_points(self, points: np.ndarray, frame_index: int) -> None:
-        P, size = bounded_downsample(points, self.voxel_size, self.max_points)
+    def _set_points(self, points: np.ndarray, frame_index: int, base: int | None = None) -> None:
+        """P_i = ``points`` downsampled, and the box; ``base``: the first
+        ``base`` of ``points`` are the current P_i (a static update, Eq. 5),
+        already on the voxel grid (:func:`~egograph.tracking.voxels.bounded_downsample`)."""
+        P, size = bounded_downsample(points, self.voxel_size, self.max_points, base)
         self.points = P
         self.voxel_size = size
-        box = box_pca(P, self.outlier_quantile, self.min_extent)
+        box = box_pca(box_sample(P, getattr(self, "box_points", 0)), self.outlier_quantile, self.min_extent)
         self.pca_box = canonicalize_box(box, self.R_ref)
         self.R_ref = self.pca_box.rotation
         self._pca_stamp = int(frame_index)
@@ -167,12 +185,14 @@ class Track:
         if self.movable(det):
             self.moving_frames.append(int(frame_index))
         static = not self.is_moving(frame_index, hold)
-        self._record_update(update_points(self.points, det.points, static), det, frame_index, alpha)
+        self._record_update(update_points(self.points, det.points, static), det, frame_index, alpha,
+                            base=len(self.points) if static else None)
 
-    def _record_update(self, P: np.ndarray, det: Detection, frame_index: int, alpha: float) -> None:
+    def _record_update(self, P: np.ndarray, det: Detection, frame_index: int, alpha: float,
+                       base: int | None = None) -> None:
         """Bookkeeping of one matched detection: the new point set P_i^t, the
         blended embedding (Eq. 5, right), last/seen frames and mask counts."""
-        self._set_points(P, frame_index)
+        self._set_points(P, frame_index, base)
         self.embedding = blend_embedding(self.embedding, det.embedding, alpha)
         self.last_seen = max(self.last_seen, int(frame_index))
         self.seen_frames.add(int(frame_index))

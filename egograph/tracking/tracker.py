@@ -157,6 +157,7 @@ class Tracker:
             outlier_quantile=self.cfg.lifting.outlier_quantile,
             min_extent=self.cfg.lifting.min_extent_m,
             max_moving_extent=self._max_moving_extent(),
+            box_points=self.cfg.tracker.box_max_points,
         )
         self._next_id += 1
         return t
