@@ -14,7 +14,9 @@ of this script:
 - each **mode** (heuristic, online, online-slam, offline): ``egograph run``
   in a fresh process (``python -m egograph.cli run ... --quiet``), start-up
   and the final writes included, timed from outside; the child reports its
-  own CPU time (user + system, all threads), its peak RSS (``VmHWM``) and the time from
+  CPU time (user + system, all threads, its front-end worker process
+  included, and the main process's alone), its peak RSS (``VmHWM``; the
+  worker's apart) and the time from
   its start to the first frame written to ``tracks.jsonl`` ("first frame");
   the per-stage ms come from ``RUN/summary.json``;
 - the ratio of each mode's wall (and CPU) time to the I/O floor's, and the
@@ -28,15 +30,17 @@ of this script:
 
 ``--baseline TREE`` runs every mode on an older checkout too, alternating
 with this tree's runs (same machine, same minutes), for before/after figures;
-``--sequential`` runs every mode also without the reader thread
-(``egograph.io.prefetch.DEPTH = 0``).
+``--sequential`` runs every mode also with the front end in the main
+process (``egograph run --sequential``: no worker process, the reader thread
+only).
 
 On a machine shared with other jobs wall time is noisy; the CPU columns are
 the steadier figure (with one busy core they are the wall time an idle
 machine would show, minus whatever overlaps on the second core).
 
 ``--profile MODE``: also profile ``MODE`` on the first sequence with
-pyinstrument (in-process, ``--profile-frames`` frames) and print the calls
+pyinstrument (in-process, every stage in one process, ``--profile-frames``
+frames) and print the calls
 that take at least ``--profile-min`` of the run. Writes everything to
 ``benchmarks/results/pipeline.json``.
 """
@@ -89,12 +93,17 @@ if os.environ.get("EGOGRAPH_BENCH_PREFETCH"):
 from egograph.cli import main
 rc = main(sys.argv[1:])
 ru = resource.getrusage(resource.RUSAGE_SELF)
+kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # the front-end worker process, once joined
 peak = ru.ru_maxrss / 1024  # KiB on Linux; after fork+exec it can be the parent's, so prefer VmHWM:
 try:
     peak = [int(l.split()[1]) / 1024 for l in open("/proc/self/status") if l.startswith("VmHWM:")][0]
 except (OSError, IndexError, ValueError):
     pass
-print("BENCH " + json.dumps({"rc": rc, "cpu_s": ru.ru_utime + ru.ru_stime, "peak_rss_mb": peak,
+main_cpu = ru.ru_utime + ru.ru_stime
+worker_cpu = kids.ru_utime + kids.ru_stime
+print("BENCH " + json.dumps({"rc": rc, "cpu_s": main_cpu + worker_cpu, "main_cpu_s": main_cpu,
+                             "worker_cpu_s": worker_cpu, "worker_peak_rss_mb": kids.ru_maxrss / 1024 if worker_cpu else 0.0,
+                             "peak_rss_mb": peak,
                              "first_frame_s": first[0] if first else None, "gate": gate,
                              "heavy": sorted(m for m in ("open3d", "scipy.spatial") if m in sys.modules)}))
 """
@@ -132,13 +141,18 @@ def io_floor(seq: Path, frames: int, mask_dir: str) -> dict:
 
 
 def run_mode(seq: Path, mode: str, frames: int, out: Path, config: Path, tree: Path = REPO,
-             prefetch: int | None = None) -> dict:
+             prefetch: int | None = None, sequential: bool = False) -> dict:
+    config = config.resolve()
+    if tree.resolve() != REPO and config.is_relative_to(REPO):  # an older tree reads its own config (its keys)
+        config = tree.resolve() / config.relative_to(REPO)
     args = ["run", str(seq), "--out", str(out), "--mode", mode, "--frames", str(frames), "--quiet",
-            "--overwrite", "--config", str(config)]
+            "--overwrite", "--config", str(config)] + (["--sequential"] if sequential else [])
     env = {"EGOGRAPH_BENCH_T0": repr(time.time())}
     if prefetch is not None:
         env["EGOGRAPH_BENCH_PREFETCH"] = str(prefetch)
     r, wall = _child(_CHILD_RUN, args, env, tree)
+    if r.get("rc"):
+        raise RuntimeError(f"egograph run exited with {r['rc']} ({tree}: {' '.join(args)})")
     s = json.loads((out / "summary.json").read_text())
     r.update(wall_s=wall, frames=s["frames"], timings_ms=s["timings_ms"], run_wall_s=s["wall_s"],
              num_objects=s["num_objects"])
@@ -159,7 +173,7 @@ def profile(seq: Path, mode: str, frames: int, config: Path, min_share: float) -
     from egograph.config import load_config
     from egograph.pipeline import run_sequence
 
-    cfg = load_config(config, {"pipeline.mode": mode})
+    cfg = load_config(config, {"pipeline.mode": mode, "pipeline.frontend_process": "off"})  # every stage in this process
     with tempfile.TemporaryDirectory(prefix="egograph-prof-") as tmp:
         prof = Profiler(interval=0.002)
         prof.start()
@@ -187,12 +201,16 @@ def report(name: str, floor: dict, runs: dict[str, dict]) -> str:
     rows = [
         ("end-to-end wall s", [f(runs[m]["wall_s"]) for m in modes]),
         ("  x I/O floor (wall)", [f(runs[m]["wall_s"] / floor["wall_s"], 1) for m in modes]),
-        ("process CPU s", [f(runs[m]["cpu_s"]) for m in modes]),
+        ("process CPU s (all processes)", [f(runs[m]["cpu_s"]) for m in modes]),
         ("  x I/O floor (CPU)", [f(runs[m]["cpu_s"] / floor["cpu_s"], 1) for m in modes]),
+        ("  main process CPU s", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"])) for m in modes]),
+        ("  x I/O floor (main CPU)", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"]) / floor["cpu_s"], 1) for m in modes]),
+        ("  front-end worker CPU s", [f(runs[m].get("worker_cpu_s", 0.0)) for m in modes]),
         ("frames/s end to end", [f(runs[m]["frames"] / runs[m]["wall_s"], 1) for m in modes]),
         ("frames/s by CPU time", [f(runs[m]["frames"] / runs[m]["cpu_s"], 1) for m in modes]),
         ("first frame s", [f(runs[m]["first_frame_s"]) for m in modes]),
-        ("peak RSS MB", [f(runs[m]["peak_rss_mb"], 0) for m in modes]),
+        ("peak RSS MB (main process)", [f(runs[m]["peak_rss_mb"], 0) for m in modes]),
+        ("  front-end worker peak RSS MB", [f(runs[m].get("worker_peak_rss_mb", 0.0), 0) for m in modes]),
         ("objects", [str(runs[m]["num_objects"]) for m in modes]),
         ("exact IoU / candidates %", [_pct(runs[m]["gate"], "iou_exact", "candidates") for m in modes]),
         ("  of which overlap %", [_pct(runs[m]["gate"], "iou_overlap", "iou_exact") for m in modes]),
@@ -236,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="also run each mode on the code of TREE (e.g. a `git worktree` of an older commit), "
                         "alternating with this tree's runs, and print its table too (columns MODE@base)")
     p.add_argument("--sequential", action="store_true",
-                   help="also run each mode with the frames read in the main thread (no reader thread; "
+                   help="also run each mode with the front end in the main process (egograph run --sequential; "
                         "columns MODE@seq)")
     p.add_argument("--keep-runs", type=Path, default=None, metavar="DIR",
                    help="keep the run folders under DIR (default: a temporary folder, removed)")
@@ -267,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
                                                  args.baseline.resolve())
                 if args.sequential:
                     runs[f"{m}@seq"] = run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}-seq", args.config,
-                                                prefetch=0)
+                                                sequential=True)
                 runs[m] = run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}", args.config)
             out["sequences"][name] = {"io_floor": floor, "runs": runs}
             texts.append(report(name, floor, runs))

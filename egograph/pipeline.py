@@ -140,22 +140,29 @@ def run_sequence(
     from egograph.output.folders import run_folder
 
     target = run_folder(out, overwrite=overwrite, resume=resume, protect=(seq.root,))
+    worker = None
     try:
-        summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume)
+        worker = _start_worker(seq, cfg, n, checkpoint_every, resume)  # its start-up overlaps the mapper's
+        summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume, worker)
     except BaseException as e:
         if not target.in_place and not ckpt.has_checkpoint(target.work):
             target.discard()  # a failed --overwrite: the old run stays as it was
         if isinstance(e, OutputError) and not target.in_place:
             raise OutputError(target.final_path(e.path), e.error) from None  # named by its final path
         raise
+    finally:
+        if worker is not None:
+            worker.close()
     target.commit()
     summary.out = out
     return summary
 
 
 def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpoint_every: int | None,
-         resume: bool) -> RunSummary:
-    """The run itself, writing into the folder ``out`` chosen by the folder rule."""
+         resume: bool, worker=None) -> RunSummary:
+    """The run itself, writing into the folder ``out`` chosen by the folder rule;
+    ``worker``: a :class:`~egograph.frontend.parallel.FrontEndProcess` already
+    preparing frames ``0 .. n-1`` (:func:`_start_worker`), or None."""
     from egograph.config import dump_config
     from egograph.mapper import ObjectMapper
     from egograph.output.writer import RunWriter
@@ -220,7 +227,7 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
             for k, v in result.timings_ms.items():
                 state.sums[k] = state.sums.get(k, 0.0) + v
 
-        reader, push = _frame_source(seq, cfg, mapper, range(state.next_input, n), every)
+        reader, push = _frame_source(seq, mapper, range(state.next_input, n), worker)
         for i in _progress(range(state.next_input, n), n - state.next_input, progress, seq.name):
             frame, why = read_frame(reader, i)
             if frame is not None:
@@ -307,33 +314,40 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
     return summary
 
 
-def _frame_source(seq, cfg: Config, mapper, indices: range, checkpoint_every: int | None):
-    """``(reader, push)``: ``read_frame(reader, i)`` reads frame ``i`` and
-    ``push(frame)`` is the front end's ``push`` of it. With
-    ``pipeline.frontend_process`` (:func:`egograph.frontend.parallel.use_process`)
-    a worker process reads and prepares the frames ahead of the tracker
-    (:class:`~egograph.frontend.parallel.FrontEndProcess`); else a reader
-    thread reads them ahead (:func:`egograph.io.prefetch.prefetched`) and
-    the front end runs here. Both give the same outputs. The worker is not
-    used where the front end's input depends on the back end (a camera
-    predicted by loop closure, ``localise``), nor with checkpoints (they
-    save the front end's state in this process), nor for the sparse variant."""
-    from egograph.frontend.parallel import use_process
+def _start_worker(seq, cfg: Config, n: int, checkpoint_every: int | None, resume: bool):
+    """A :class:`~egograph.frontend.parallel.FrontEndProcess` preparing
+    frames ``0 .. n-1`` when ``pipeline.frontend_process`` asks for one
+    (:func:`egograph.frontend.parallel.use_process`), else None. Not with
+    checkpoints (they save the front end's state in this process) nor for
+    the sparse variant; :func:`_frame_source` may still turn it down."""
+    from egograph.frontend.parallel import FrontEndProcess, use_process
 
-    frontend = mapper.frontend
-    if use_process(cfg.pipeline.frontend_process):
-        from egograph.frontend.frontend import FrontEnd
-
-        why = ("the sparse variant" if type(frontend) is not FrontEnd
-               else "checkpoints" if checkpoint_every
-               else "cameras predicted by the back end" if getattr(mapper.estimator, "predict_pose", None) is not None
-               else None)
-        if why is None:
-            from egograph.frontend.parallel import FrontEndProcess
-
-            worker = FrontEndProcess(seq, cfg, indices)
-            return worker, lambda frame: worker.push(mapper.frontend, frame)
+    if not use_process(cfg.pipeline.frontend_process):
+        return None
+    why = ("the sparse variant" if cfg.pipeline.variant != "dense"
+           else "checkpoints" if checkpoint_every or resume else None)
+    if why is not None:
         log.info("front end in this process (pipeline.frontend_process: not with %s)", why)
+        return None
+    return FrontEndProcess(seq, cfg, range(n))
+
+
+def _frame_source(seq, mapper, indices: range, worker):
+    """``(reader, push)``: ``read_frame(reader, i)`` reads frame ``i`` and
+    ``push(frame)`` is the front end's ``push`` of it. With a ``worker``
+    (:func:`_start_worker`) the worker process has read and prepared the
+    frames ahead of the tracker (:class:`~egograph.frontend.parallel.FrontEndProcess`);
+    else a reader thread reads them ahead (:func:`egograph.io.prefetch.prefetched`)
+    and the front end runs here. Both give the same outputs. The worker is
+    turned down where the front end's input depends on the back end (a
+    camera predicted by loop closure, ``localise``)."""
+    from egograph.frontend.frontend import FrontEnd
+
+    if worker is not None:
+        if type(mapper.frontend) is FrontEnd and getattr(mapper.estimator, "predict_pose", None) is None:
+            return worker, lambda frame: worker.push(mapper.frontend, frame)
+        worker.close()
+        log.info("front end in this process (pipeline.frontend_process: not with cameras predicted by the back end)")
     from egograph.io.prefetch import prefetched
 
     return prefetched(seq, indices), lambda frame: mapper.frontend.push(mapper.localise(frame))

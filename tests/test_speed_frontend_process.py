@@ -165,3 +165,16 @@ def test_sequential_flag_turns_the_worker_off(seq, tmp_path, monkeypatch):
     assert main(["run", str(seq), "--out", str(tmp_path / "run"), "--quiet", "--frames", "3", "--sequential",
                  "--set", "appearance.embedder=histhog", "--mode", "heuristic"]) == 0
     assert started == []
+
+
+def test_cameras_predicted_by_the_back_end_keep_the_front_end_here(seq, tmp_path, caplog, monkeypatch):
+    # with loop closure the front end lifts each frame with the back end's camera: the worker is turned down
+    closed = []
+    real = parallel.FrontEndProcess.close
+    monkeypatch.setattr(parallel.FrontEndProcess, "close", lambda self: closed.append(1) or real(self))
+    runs = {}
+    for setting in ("off", "on"):
+        caplog.set_level(logging.INFO, logger="egograph")
+        _, out, _ = _run(seq, tmp_path, setting, setting, caplog, **{"pipeline.mode": "online-slam", "loops.closure": "on"})
+        runs[setting] = {k: v for k, v in out.items() if k != "summary.json"}  # its back-end stats hold timings
+    assert closed and "tracks.jsonl" in runs["off"] and runs["on"] == runs["off"]

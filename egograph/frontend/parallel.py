@@ -265,6 +265,7 @@ class FrontEndProcess:
         with _caller_script_hidden():
             self._proc.start()
         self._item: _Item | None = None
+        self._closed = False
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._seq, name)
@@ -313,7 +314,10 @@ class FrontEndProcess:
         return frontend.push_prepared(item.prepared)
 
     def close(self) -> None:
-        """Stop the worker (it ends within a frame) and wait for it."""
+        """Stop the worker (it ends within a frame) and wait for it (again: nothing)."""
+        if self._closed:
+            return
+        self._closed = True
         self._stop.set()
         self._proc.join(0)
         waited = 0.0
