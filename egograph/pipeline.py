@@ -329,7 +329,11 @@ def _start_worker(seq, cfg: Config, n: int, checkpoint_every: int | None, resume
     if why is not None:
         log.info("front end in this process (pipeline.frontend_process: not with %s)", why)
         return None
-    return FrontEndProcess(seq, cfg, range(n))
+    try:
+        return FrontEndProcess(seq, cfg, range(n))
+    except OSError as e:  # no process or semaphore to be had (a sandbox): the same run in this process
+        log.warning("front end in this process: cannot start its worker process (%s)", e)
+        return None
 
 
 def _frame_source(seq, mapper, indices: range, worker):

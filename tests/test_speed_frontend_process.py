@@ -178,3 +178,13 @@ def test_cameras_predicted_by_the_back_end_keep_the_front_end_here(seq, tmp_path
         _, out, _ = _run(seq, tmp_path, setting, setting, caplog, **{"pipeline.mode": "online-slam", "loops.closure": "on"})
         runs[setting] = {k: v for k, v in out.items() if k != "summary.json"}  # its back-end stats hold timings
     assert closed and "tracks.jsonl" in runs["off"] and runs["on"] == runs["off"]
+
+
+def test_a_worker_that_cannot_start_leaves_the_front_end_here(seq, tmp_path, caplog, monkeypatch):
+    def no_process(self, *a, **k):
+        raise OSError(38, "Function not implemented")  # e.g. no POSIX semaphores in a sandbox
+
+    monkeypatch.setattr(parallel.FrontEndProcess, "__init__", no_process)
+    s, out, warnings = _run(seq, tmp_path, "run", "on", caplog, **{"pipeline.mode": "heuristic"})
+    assert s.skipped_frames == [5, 9] and "tracks.jsonl" in out
+    assert any("cannot start its worker process" in w for w in warnings)
