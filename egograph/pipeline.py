@@ -131,25 +131,27 @@ def run_sequence(
 
     check_config(cfg)
     out = Path(out)
-    seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
-    n = len(seq) if max_frames is None else min(max_frames, len(seq))
-    mode = cfg.pipeline.mode
-    preflight(seq, n, dense=cfg.pipeline.variant == "dense")
-
-    from egograph.output.atomic import OutputError
-    from egograph.output.folders import run_folder
-
-    target = run_folder(out, overwrite=overwrite, resume=resume, protect=(seq.root,))
-    worker = None
+    worker = _start_worker(cfg, checkpoint_every, resume)  # its start-up overlaps opening the sequence
     try:
-        worker = _start_worker(seq, cfg, n, checkpoint_every, resume)  # its start-up overlaps the mapper's
-        summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume, worker)
-    except BaseException as e:
-        if not target.in_place and not ckpt.has_checkpoint(target.work):
-            target.discard()  # a failed --overwrite: the old run stays as it was
-        if isinstance(e, OutputError) and not target.in_place:
-            raise OutputError(target.final_path(e.path), e.error) from None  # named by its final path
-        raise
+        seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
+        n = len(seq) if max_frames is None else min(max_frames, len(seq))
+        mode = cfg.pipeline.mode
+        preflight(seq, n, dense=cfg.pipeline.variant == "dense")
+
+        from egograph.output.atomic import OutputError
+        from egograph.output.folders import run_folder
+
+        target = run_folder(out, overwrite=overwrite, resume=resume, protect=(seq.root,))
+        try:
+            if worker is not None:
+                worker.start(seq, range(n))
+            summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume, worker)
+        except BaseException as e:
+            if not target.in_place and not ckpt.has_checkpoint(target.work):
+                target.discard()  # a failed --overwrite: the old run stays as it was
+            if isinstance(e, OutputError) and not target.in_place:
+                raise OutputError(target.final_path(e.path), e.error) from None  # named by its final path
+            raise
     finally:
         if worker is not None:
             worker.close()
@@ -314,12 +316,13 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
     return summary
 
 
-def _start_worker(seq, cfg: Config, n: int, checkpoint_every: int | None, resume: bool):
-    """A :class:`~egograph.frontend.parallel.FrontEndProcess` preparing
-    frames ``0 .. n-1`` when ``pipeline.frontend_process`` asks for one
-    (:func:`egograph.frontend.parallel.use_process`), else None. Not with
-    checkpoints (they save the front end's state in this process) nor for
-    the sparse variant; :func:`_frame_source` may still turn it down."""
+def _start_worker(cfg: Config, checkpoint_every: int | None, resume: bool):
+    """A :class:`~egograph.frontend.parallel.FrontEndProcess` (started: it
+    imports the front end while this process opens the sequence; its
+    ``start`` hands it the frames) when ``pipeline.frontend_process`` asks
+    for one (:func:`egograph.frontend.parallel.use_process`), else None.
+    Not with checkpoints (they save the front end's state in this process)
+    nor for the sparse variant; :func:`_frame_source` may still turn it down."""
     from egograph.frontend.parallel import FrontEndProcess, use_process
 
     if not use_process(cfg.pipeline.frontend_process):
@@ -330,7 +333,7 @@ def _start_worker(seq, cfg: Config, n: int, checkpoint_every: int | None, resume
         log.info("front end in this process (pipeline.frontend_process: not with %s)", why)
         return None
     try:
-        return FrontEndProcess(seq, cfg, range(n))
+        return FrontEndProcess(cfg)
     except OSError as e:  # no process or semaphore to be had (a sandbox): the same run in this process
         log.warning("front end in this process: cannot start its worker process (%s)", e)
         return None

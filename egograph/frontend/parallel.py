@@ -147,14 +147,26 @@ def _light(prep: Any, frame: Frame, chains_only: bool) -> Any:
     return replace(prep, frame=frame, motion_rec=rec)
 
 
-def _work(seq: Any, cfg: Any, indices: list[int], out: Any, stop: Any, outside: bool, level: int) -> None:
-    """The worker process: read, prepare and send every frame of ``indices``."""
+def _work(cfg: Any, job: Any, out: Any, stop: Any, outside: bool, level: int) -> None:
+    """The worker process: import the front end and build its embedder while
+    the caller opens the sequence, then read, prepare and send every frame
+    of the job ``(sequence, indices)`` it is handed."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the caller, which stops this process
-    from egograph.frontend.frontend import FrontEnd
     from egograph.io.paths import allow_outside
-    from egograph.io.prefetch import prefetched
 
     allow_outside(outside)
+    try:
+        from egograph.frontend.appearance import make_embedder
+        from egograph.frontend.frontend import FrontEnd
+        from egograph.io.prefetch import prefetched
+
+        embedder, failed = make_embedder(cfg.appearance), None
+    except BaseException as e:  # noqa: BLE001 -- raised by the caller at the first frame
+        embedder, failed = None, e
+    handed = job.get()
+    if handed is None:  # the caller stopped before handing a job
+        return
+    seq, indices = handed
     records = _Records()
     top = logging.getLogger("egograph")
     top.handlers[:] = [records]
@@ -175,7 +187,9 @@ def _work(seq: Any, cfg: Any, indices: list[int], out: Any, stop: Any, outside: 
         return False
 
     try:
-        frontend = FrontEnd(cfg, seq.intrinsics, source=seq.root)
+        if failed is not None:
+            raise failed
+        frontend = FrontEnd(cfg, seq.intrinsics, embedder=embedder, source=seq.root)
     except BaseException as e:  # noqa: BLE001 -- raised by the caller at the first frame
         send((_FATAL, None, None, None, _portable(e), records.take()))
         return
@@ -239,35 +253,48 @@ class _Item:
 
 
 class FrontEndProcess:
-    """The sequence ``seq``'s frames ``indices`` (in that order), read and
+    """The frames ``indices`` of a sequence (in that order), read and
     prepared by a worker process running the front end of ``cfg``.
 
-    ``frame(i)`` is ``seq.frame(i)`` (the frame without its images, or the
-    error reading it raised); ``push(frontend, frame)`` is
+    The worker starts at once (it imports the front end and builds the
+    embedder meanwhile); :meth:`start` hands it the sequence and the frames.
+    Then ``frame(i)`` is ``seq.frame(i)`` (the frame without its images, or
+    the error reading it raised) and ``push(frontend, frame)`` is
     ``frontend.push(frame)`` for that frame, with the worker's work done.
     Any other attribute is the sequence's own. Call :meth:`close` (or use as
     a context manager): the worker stops when the caller stops early."""
 
-    def __init__(self, seq: Any, cfg: Any, indices: Iterable[int], depth: int = DEPTH):
+    def __init__(self, cfg: Any, depth: int = DEPTH):
         from egograph.io.paths import outside_allowed
 
         if depth < 1:
             raise ValueError(f"front-end queue depth must be >= 1, got {depth}")
-        self._seq = seq
+        self._seq: Any = None
+        self._item: _Item | None = None
+        self._closed = False
         ctx = multiprocessing.get_context("spawn")
         self._queue = ctx.Queue(maxsize=depth)
+        self._job = ctx.SimpleQueue()
         self._stop = ctx.Event()
         level = logging.getLogger("egograph").getEffectiveLevel()
         self._proc = ctx.Process(
             target=_work, name="egograph-frontend", daemon=True,
-            args=(seq, cfg, list(indices), self._queue, self._stop, outside_allowed(), level),
+            args=(cfg, self._job, self._queue, self._stop, outside_allowed(), level),
         )
         with _caller_script_hidden():
             self._proc.start()
-        self._item: _Item | None = None
-        self._closed = False
+
+    def start(self, seq: Any, indices: Iterable[int]) -> "FrontEndProcess":
+        """Hand the worker the sequence ``seq`` and the frames to prepare."""
+        if self._seq is not None:
+            raise RuntimeError("the front-end worker has its sequence already")
+        self._job.put((seq, list(indices)))
+        self._seq = seq
+        return self
 
     def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):
+            raise AttributeError(name)
         return getattr(self._seq, name)
 
     def _next(self) -> _Item:
@@ -319,6 +346,8 @@ class FrontEndProcess:
             return
         self._closed = True
         self._stop.set()
+        if self._seq is None:  # no job handed yet: nothing of the worker's to finish
+            self._proc.terminate()
         self._proc.join(0)
         waited = 0.0
         while self._proc.is_alive() and waited < STOP_WAIT_S:

@@ -192,7 +192,10 @@ class Track:
                        base: int | None = None) -> None:
         """Bookkeeping of one matched detection: the new point set P_i^t, the
         blended embedding (Eq. 5, right), last/seen frames and mask counts."""
-        self._set_points(P, frame_index, base)
+        if base is None:  # (a subclass's _set_points may take no base)
+            self._set_points(P, frame_index)
+        else:
+            self._set_points(P, frame_index, base)
         self.embedding = blend_embedding(self.embedding, det.embedding, alpha)
         self.last_seen = max(self.last_seen, int(frame_index))
         self.seen_frames.add(int(frame_index))
