@@ -188,3 +188,21 @@ def test_a_worker_that_cannot_start_leaves_the_front_end_here(seq, tmp_path, cap
     s, out, warnings = _run(seq, tmp_path, "run", "on", caplog, **{"pipeline.mode": "heuristic"})
     assert s.skipped_frames == [5, 9] and "tracks.jsonl" in out
     assert any("cannot start its worker process" in w for w in warnings)
+
+
+def test_a_worker_that_fails_to_start_stops_the_run_instead_of_skipping_frames():
+    import pickle
+    import queue
+
+    from egograph.reliability.frames import read_frame
+
+    class _Alive:
+        def is_alive(self):
+            return True
+
+    w = object.__new__(parallel.FrontEndProcess)
+    w._queue, w._proc, w._seq, w._item = queue.Queue(), _Alive(), None, None
+    reason = _portable(InputError("appearance.onnx_cache must stay inside its folder", Path("/x.onnx")))
+    w._queue.put(pickle.dumps((parallel._FATAL, None, None, None, reason, [])))
+    with pytest.raises(WorkerError, match="could not start: InputError: /x.onnx: appearance.onnx_cache"):
+        read_frame(w, 0)  # an InputError here would be logged as a skipped frame

@@ -312,8 +312,9 @@ class FrontEndProcess:
         i, frame, read_error, prepared, error, records = pickle.loads(blob)  # from our own worker process
         for r in records:
             logging.getLogger(r.name).handle(r)
-        if i == _FATAL:
-            raise _rebuilt(error)
+        if i == _FATAL:  # not a frame's problem: never to be skipped as one (read_frame skips InputErrors)
+            e = _rebuilt(error)
+            raise WorkerError(f"the front-end worker process could not start: {type(e).__name__}: {e}") from e
         return _Item(i, frame, read_error, prepared, error)
 
     def frame(self, index: int) -> Frame:
