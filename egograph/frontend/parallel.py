@@ -6,8 +6,10 @@ step of the motion detector's point chains. None of it reads the tracker's
 state, so on a machine with two cores a worker process does it for the next
 frames while the main process tracks the current one (association, update,
 merging, the GTSAM back end). :class:`FrontEndProcess` starts the worker
-(``spawn``: a fresh interpreter, no state forked from the caller), which
-reads the frames (:func:`egograph.io.prefetch.prefetched`) and runs
+(``spawn``: a fresh interpreter, no state forked from the caller) first
+thing, so that its imports overlap the caller's opening of the sequence;
+once handed the sequence (:meth:`FrontEndProcess.start`) it reads the
+frames (:func:`egograph.io.prefetch.prefetched`) and runs
 :meth:`FrontEnd.prepare <egograph.frontend.frontend.FrontEnd.prepare>` on
 each; a bounded queue (:data:`DEPTH` frames) keeps memory bounded. The main
 process does the part that depends on the tracker: the motion scores of
@@ -46,8 +48,6 @@ import numpy as np
 
 from egograph import errors
 from egograph.types import Frame
-
-log = logging.getLogger("egograph.frontend")
 
 #: frames the worker may prepare ahead of the tracker (the bounded queue)
 DEPTH = 4
