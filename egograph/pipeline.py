@@ -131,31 +131,40 @@ def run_sequence(
 
     check_config(cfg)
     out = Path(out)
-    seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
-    n = len(seq) if max_frames is None else min(max_frames, len(seq))
-    mode = cfg.pipeline.mode
-    preflight(seq, n, dense=cfg.pipeline.variant == "dense")
-
-    from egograph.output.atomic import OutputError
-    from egograph.output.folders import run_folder
-
-    target = run_folder(out, overwrite=overwrite, resume=resume, protect=(seq.root,))
+    worker = _start_worker(cfg, checkpoint_every, resume)  # its start-up overlaps opening the sequence
     try:
-        summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume)
-    except BaseException as e:
-        if not target.in_place and not ckpt.has_checkpoint(target.work):
-            target.discard()  # a failed --overwrite: the old run stays as it was
-        if isinstance(e, OutputError) and not target.in_place:
-            raise OutputError(target.final_path(e.path), e.error) from None  # named by its final path
-        raise
+        seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
+        n = len(seq) if max_frames is None else min(max_frames, len(seq))
+        mode = cfg.pipeline.mode
+        preflight(seq, n, dense=cfg.pipeline.variant == "dense")
+
+        from egograph.output.atomic import OutputError
+        from egograph.output.folders import run_folder
+
+        target = run_folder(out, overwrite=overwrite, resume=resume, protect=(seq.root,))
+        try:
+            if worker is not None:
+                worker.start(seq, range(n))
+            summary = _run(seq, cfg, target.work, n, mode, progress, checkpoint_every, resume, worker)
+        except BaseException as e:
+            if not target.in_place and not ckpt.has_checkpoint(target.work):
+                target.discard()  # a failed --overwrite: the old run stays as it was
+            if isinstance(e, OutputError) and not target.in_place:
+                raise OutputError(target.final_path(e.path), e.error) from None  # named by its final path
+            raise
+    finally:
+        if worker is not None:
+            worker.close()
     target.commit()
     summary.out = out
     return summary
 
 
 def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpoint_every: int | None,
-         resume: bool) -> RunSummary:
-    """The run itself, writing into the folder ``out`` chosen by the folder rule."""
+         resume: bool, worker=None) -> RunSummary:
+    """The run itself, writing into the folder ``out`` chosen by the folder rule;
+    ``worker``: a :class:`~egograph.frontend.parallel.FrontEndProcess` already
+    preparing frames ``0 .. n-1`` (:func:`_start_worker`), or None."""
     from egograph.config import dump_config
     from egograph.mapper import ObjectMapper
     from egograph.output.writer import RunWriter
@@ -184,7 +193,7 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
     if loaded is not None:
         writer.frames_written = loaded.tracks_lines
     t_start = time.perf_counter()
-    reader = None  # the frames, decoded ahead on a second core (egograph/io/prefetch.py)
+    reader = None  # the frames, read (and prepared) ahead on a second core (_frame_source)
     try:
         if every and estimator is not None:
             jpath = ckpt.checkpoint_dir(out) / ckpt.JOURNAL_FILE
@@ -220,15 +229,12 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
             for k, v in result.timings_ms.items():
                 state.sums[k] = state.sums.get(k, 0.0) + v
 
-        from egograph.io.prefetch import prefetched
-
-        reader = prefetched(seq, range(state.next_input, n))
+        reader, push = _frame_source(seq, mapper, range(state.next_input, n), worker)
         for i in _progress(range(state.next_input, n), n - state.next_input, progress, seq.name):
             frame, why = read_frame(reader, i)
             if frame is not None:
-                frame = mapper.localise(frame)
                 try:
-                    ready = [(f, d, dict(frontend.last_timings_ms or {})) for f, d in frontend.push(frame)]
+                    ready = [(f, d, dict(frontend.last_timings_ms or {})) for f, d in push(frame)]
                 except InputError as e:  # frame-local: the front end rejected the frame (nothing buffered)
                     log.warning("%s: frame skipped", _named(e, seq.root, i))
                     ready, why = [], str(e)
@@ -308,6 +314,50 @@ def _run(seq, cfg: Config, out: Path, n: int, mode: str, progress: bool, checkpo
             journal.close()
         writer.close()
     return summary
+
+
+def _start_worker(cfg: Config, checkpoint_every: int | None, resume: bool):
+    """A :class:`~egograph.frontend.parallel.FrontEndProcess` (started: it
+    imports the front end while this process opens the sequence; its
+    ``start`` hands it the frames) when ``pipeline.frontend_process`` asks
+    for one (:func:`egograph.frontend.parallel.use_process`), else None.
+    Not with checkpoints (they save the front end's state in this process)
+    nor for the sparse variant; :func:`_frame_source` may still turn it down."""
+    from egograph.frontend.parallel import FrontEndProcess, use_process
+
+    if not use_process(cfg.pipeline.frontend_process):
+        return None
+    why = ("the sparse variant" if cfg.pipeline.variant != "dense"
+           else "checkpoints" if checkpoint_every or resume else None)
+    if why is not None:
+        log.info("front end in this process (pipeline.frontend_process: not with %s)", why)
+        return None
+    try:
+        return FrontEndProcess(cfg)
+    except OSError as e:  # no process or semaphore to be had (a sandbox): the same run in this process
+        log.warning("front end in this process: cannot start its worker process (%s)", e)
+        return None
+
+
+def _frame_source(seq, mapper, indices: range, worker):
+    """``(reader, push)``: ``read_frame(reader, i)`` reads frame ``i`` and
+    ``push(frame)`` is the front end's ``push`` of it. With a ``worker``
+    (:func:`_start_worker`) the worker process has read and prepared the
+    frames ahead of the tracker (:class:`~egograph.frontend.parallel.FrontEndProcess`);
+    else a reader thread reads them ahead (:func:`egograph.io.prefetch.prefetched`)
+    and the front end runs here. Both give the same outputs. The worker is
+    turned down where the front end's input depends on the back end (a
+    camera predicted by loop closure, ``localise``)."""
+    from egograph.frontend.frontend import FrontEnd
+
+    if worker is not None:
+        if type(mapper.frontend) is FrontEnd and getattr(mapper.estimator, "predict_pose", None) is None:
+            return worker, lambda frame: worker.push(mapper.frontend, frame)
+        worker.close()
+        log.info("front end in this process (pipeline.frontend_process: not with cameras predicted by the back end)")
+    from egograph.io.prefetch import prefetched
+
+    return prefetched(seq, indices), lambda frame: mapper.frontend.push(mapper.localise(frame))
 
 
 #: what a GTSAM/numpy fault inside an estimator update raises
