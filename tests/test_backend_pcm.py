@@ -156,6 +156,8 @@ def test_bad_inputs_raise_clear_errors():
         consistent_set(cs, np.ones(3), PCM_CHI2_99)
     with pytest.raises(ValueError, match="odometry_sigma_per_frame"):
         consistent_set(cs, -ODO, PCM_CHI2_99)
+    with pytest.raises(ValueError, match="odometry_sigma_per_frame"):
+        consistent_set(cs[:1], np.full(6, np.nan), PCM_CHI2_99)  # checked even with nothing to compare
     with pytest.raises(ValueError, match="chi2_threshold"):
         consistent_set(cs, ODO, 0.0)
 

@@ -158,6 +158,9 @@ def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndar
     """(N, N) symmetric matrix of the PCM statistic χ²_ij (module docstring), 0 on the diagonal.
     ``known`` (K, K): the matrix of the first K closures from an earlier call; only
     pairs with a later closure are computed."""
+    sigma = np.asarray(odometry_sigma_per_frame, dtype=np.float64)
+    if sigma.shape != (6,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
+        raise ValueError(f"odometry_sigma_per_frame must be 6 finite sigmas >= 0 (ω, v), got {sigma!r}")
     n = len(closures)
     M = np.zeros((n, n))
     k0 = 0 if known is None else len(known)
@@ -167,9 +170,6 @@ def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndar
         M[:k0, :k0] = known
     if n < 2 or k0 == n:
         return M
-    sigma = np.asarray(odometry_sigma_per_frame, dtype=np.float64)
-    if sigma.shape != (6,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
-        raise ValueError(f"odometry_sigma_per_frame must be 6 finite sigmas >= 0 (ω, v), got {sigma!r}")
     C = np.stack([c.correction for c in closures])
     S = np.stack([c.cov for c in closures])
     F = np.array([c.frame for c in closures], dtype=np.float64)
