@@ -307,7 +307,8 @@ def hypotheses(queries: Sequence[Query], landmarks: Sequence[MapLandmark], param
     Raises ValueError naming the query / landmark with a bad position, extent or covariance."""
     if not queries or not landmarks:
         return []
-    for what, ids in (("query index", [q.index for q in queries]), ("landmark track_id", [m.track_id for m in landmarks])):
+    for what, ids in (("query index", [q.index for q in queries]),
+                      ("landmark track_id", [m.track_id for m in landmarks])):
         if len(set(ids)) != len(ids):
             raise ValueError(f"each {what} must be unique, got {sorted(ids)}")
     ok, d2 = gate_matrix(queries, landmarks, params)
