@@ -360,3 +360,33 @@ def test_random_rooms_constellations_are_found_and_never_wrong(kitchen):
     good, bad, seen = score_frames(kitchen, lone=False, n=40)
     assert bad == 0
     assert good >= 0.97 * seen
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(3, 12))
+def test_fit_correction_recovers_any_rigid_transform(seed, n):
+    rng = np.random.default_rng(seed)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=seed).as_matrix()
+    T[:3, 3] = rng.normal(scale=2.0, size=3)
+    Pq = rng.uniform(-3, 3, size=(n, 3))
+    if np.sqrt(np.linalg.eigvalsh(np.cov(Pq.T, bias=True))[1]) < 0.2:
+        return  # nearly collinear: the fall-backs are tested on their own
+    Pl = Pq @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(fit_correction(Pq, Pl, rng.uniform(0.1, 1.0, size=n), ReidParams()), T, atol=1e-9)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), kitchen=st.booleans())
+def test_hypotheses_do_not_depend_on_input_order(seed, kitchen):
+    rng = np.random.default_rng(seed)
+    qs, lms, _ = random_frame(rng, kitchen)
+    ref = [(h.pairs, h.supported) for h in hypotheses(qs, lms, ReidParams()) if h.supported]
+    pq, pl = rng.permutation(len(qs)), rng.permutation(len(lms))
+    got = [(h.pairs, h.supported) for h in hypotheses([qs[k] for k in pq], [lms[k] for k in pl], ReidParams())
+           if h.supported]
+    assert got == ref

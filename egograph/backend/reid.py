@@ -401,7 +401,7 @@ def _select(cands: list, data: _Data, queries, landmarks, params: ReidParams) ->
         else:
             ok, why = True, f"{n} pair(s) under one correction"
         res = data.Pq[qs] @ T[:3, :3].T + T[:3, 3] - data.Pl[ls]
-        order = np.argsort(qs)
+        order = np.argsort([queries[q].index for q in qs])  # pairs sorted by query index
         out.append(Hypothesis(
             pairs=tuple((int(queries[qs[k]].index), int(landmarks[ls[k]].track_id)) for k in order),
             correction=T, residual_m=float(np.sqrt(np.mean(np.sum(res**2, axis=1)))),
