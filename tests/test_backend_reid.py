@@ -304,12 +304,13 @@ def test_ids_must_be_unique_and_params_valid():
         ReidParams(up_axis=(0.0, 0.0, 0.0))
 
 
-def random_frame(rng, kitchen, lone=False, n_new=3, sigma_l=0.3):
+def random_frame(rng, kitchen, lone=False, n_new=3, sigma_l=0.3, centre_bias=0.0):
     """One frame of a random room (40 landmarks in 6 x 6 x 2 m; ``kitchen``: 30 of them copies of
     5 models), drifted by yaw <= 10 deg, roll/pitch <= 1 deg, 0.1-0.5 m; the queries are the map
     objects within 2.5 m of a camera (``lone``: one within 1.2 m) with 3 cm noise, 60-100 % of
     their extent and noisy embeddings, plus ``n_new`` objects the map does not hold (random
-    models: in the kitchen, often copies of mapped ones). Returns (queries, landmarks, truth)."""
+    models: in the kitchen, often copies of mapped ones). ``centre_bias``: a partial view moves a
+    query's centre by up to this fraction of its largest size. Returns (queries, landmarks, truth)."""
     D = 32
     types = (rng.integers(0, 5, size=30).tolist() + list(range(5, 15))) if kitchen else list(range(40))
     n_types = 15 if kitchen else 40
@@ -329,7 +330,8 @@ def random_frame(rng, kitchen, lone=False, n_new=3, sigma_l=0.3):
     qs, truth = [], {}
     for k in vis:
         t = types[k]
-        qs.append(Query(len(qs), (Ti @ np.r_[P[k], 1])[:3] + rng.normal(scale=0.03, size=3), 0.03**2 * np.eye(3),
+        bias = unit(rng.normal(size=3)) * rng.uniform(0, centre_bias) * base_x[t][0]
+        qs.append(Query(len(qs), (Ti @ np.r_[P[k], 1])[:3] + bias + rng.normal(scale=0.03, size=3), 0.03**2 * np.eye(3),
                         base_x[t] * rng.uniform(0.6, 1.0, size=3), unit(base_e[t] + 0.1 * rng.normal(size=D))))
         truth[len(qs) - 1] = int(k)
     for _ in range(n_new):
@@ -340,13 +342,14 @@ def random_frame(rng, kitchen, lone=False, n_new=3, sigma_l=0.3):
     return qs, lms, truth
 
 
-def score_frames(kitchen, lone, n, seed=1):
+def score_frames(kitchen, lone, n, seed=1, params=ReidParams(), centre_bias=0.0):
+    """(correct supported pairs, wrong supported pairs, mapped objects seen) over n random frames."""
     rng = np.random.default_rng(seed)
     good = bad = seen = 0
     for _ in range(n):
-        qs, lms, truth = random_frame(rng, kitchen, lone)
+        qs, lms, truth = random_frame(rng, kitchen, lone, centre_bias=centre_bias)
         seen += sum(v >= 0 for v in truth.values())
-        for h in hypotheses(qs, lms, ReidParams()):
+        for h in hypotheses(qs, lms, params):
             if h.supported:
                 good += sum(truth[q] == t for q, t in h.pairs)
                 bad += sum(truth[q] != t for q, t in h.pairs)
@@ -390,3 +393,17 @@ def test_hypotheses_do_not_depend_on_input_order(seed, kitchen):
     got = [(h.pairs, h.supported) for h in hypotheses([qs[k] for k in pq], [lms[k] for k in pl], ReidParams())
            if h.supported]
     assert got == ref
+
+
+def test_centre_sigma_per_size_admits_a_big_object_seen_from_one_side():
+    """Query 102 is the 1.8 m object with its centre 30 cm towards the seen side: out of the
+    constellation with the default (its covariance says 5 mm), in it with 0.1 per metre of size."""
+    qs, lms = room()
+    biased = Query(102, qs[2].position + [0.0, 0.3, 0.0], qs[2].cov, qs[2].extent, qs[2].embedding)
+    qs = qs[:2] + [biased] + qs[3:]
+    (h, *_) = hypotheses(qs, lms, ReidParams())
+    assert h.supported and (102, 2) not in h.pairs and len(h.pairs) == 4
+    (h, *_) = hypotheses(qs, lms, ReidParams(centre_sigma_per_size=0.1))
+    assert h.supported and (102, 2) in h.pairs and len(h.pairs) == 5
+    with pytest.raises(ValueError, match="centre_sigma_per_size"):
+        ReidParams(centre_sigma_per_size=-0.1)

@@ -25,17 +25,21 @@ one rigid correction explains. Pure numpy/scipy: no graph, no tracker state.
 estimate, so the true matches share ONE drift: ``p_l ≈ T p_q`` for one rigid
 T. A rigid T preserves distances, so candidate pairs a = (q, l), b = (q', l')
 can share a correction only when ``(|p_q − p_q'| − |p_l − p_l'|)² ≤
-χ²₁(inlier_prob) (λmax(Σ_q) + λmax(Σ_q') + 2 s²)`` (a bound of the variance
-of the distance difference; s = ``inlier_sigma_m`` the landmarks' accuracy
-relative to each other: the common drift cancels in a distance). Each query
+χ²₁(inlier_prob) (λmax(Σ_q) + λmax(Σ_q') + v_a + v_b)`` (a bound of the
+variance of the distance difference; v = s² + ... below, s = ``inlier_sigma_m``
+the landmarks' accuracy relative to each other: the common drift cancels in a
+distance). Each query
 keeps its ``max_candidates_per_query`` nearest candidates (d²). Hypothesise and verify (RANSAC-style,
 deterministic): each seed pair grows a greedy clique of that compatibility
 graph; T is fitted to it, verified on every candidate pair at once (inlier
-when ``r = T p_q − p_l``, ``rᵀ (R Σ_q Rᵀ + s² I)⁻¹ r ≤ χ²₃(inlier_prob)``),
+when ``r = T p_q − p_l``, ``rᵀ (R Σ_q Rᵀ + v I)⁻¹ r ≤ χ²₃(inlier_prob)``,
+``v = s² + κ² (e_q² + e_l²)``, e the largest box sizes, κ =
+``centre_sigma_per_size``, default 0: a box centre seen from one side moves
+towards the seen surfaces, which the caller's Σ_q may already hold),
 the inliers assigned one-to-one (Hungarian: most matches, then lowest summed
 r-Mahalanobis), T refitted, until the set is stable.
 
-**Fit** of T, weights ``w = 1 / (tr Σ_q / 3 + s²)``: with ≥
+**Fit** of T, weights ``w = 1 / (tr Σ_q / 3 + v)``: with ≥
 ``full_rotation_min_pairs`` pairs whose query points are off a line (√ of
 the 2nd eigenvalue of their weighted scatter ≥ ``min_spread_m``), Kabsch /
 Umeyama without scale, ``R = argmin Σ w |(p_l − p̄_l) − R (p_q − p̄_q)|²``
@@ -47,7 +51,7 @@ yaw θ about it, ``θ = atan2(Σ w up·(a⊥ × b⊥), Σ w a⊥·b⊥)`` (a, b 
 query and landmark points, ⊥ their parts across up); else translation only.
 Its covariance (``Hypothesis.cov``, (ω, v) with ``T = T̂ Exp(ξ)``, GTSAM's
 convention) is ``(Σ_k J_kᵀ W_k J_k + diag(σ_r⁻², 0))⁻¹``, ``J_k = R[−[p_q]x,
-I]``, ``W_k = (R Σ_q Rᵀ + s² I)⁻¹``, σ_r = ``rot_prior_sigma_rad`` bounding
+I]``, ``W_k = (R Σ_q Rᵀ + v I)⁻¹``, σ_r = ``rot_prior_sigma_rad`` bounding
 the rotation a fit with few pairs cannot see.
 
 **Support.** ``score = n + (1 − mean r-Mahalanobis / χ²₃(inlier_prob)) / 2``
@@ -134,6 +138,7 @@ class ReidParams:
     min_extent_ratio: float = 0.5  # per sorted axis, smaller / larger
     extent_floor_m: float = 0.05
     inlier_sigma_m: float = 0.05  # landmarks' accuracy relative to each other, after the correction
+    centre_sigma_per_size: float = 0.0  # σ of a box centre per metre of its largest size (partial views)
     inlier_prob: float = 0.99  # chi2_3 (residual) and chi2_1 (distance) quantile for constellation inliers
     min_constellation: int = 3  # pairs under one correction that make look-alike matches evidence
     rival_margin: int = 1  # the best must have this many more pairs than a contradicting rival
@@ -153,6 +158,8 @@ class ReidParams:
         for name in ("inlier_sigma_m", "rot_prior_sigma_rad", "extent_floor_m"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"ReidParams.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.centre_sigma_per_size >= 0.0:
+            raise ValueError(f"ReidParams.centre_sigma_per_size must be >= 0, got {self.centre_sigma_per_size!r}")
         for name in ("min_constellation", "max_candidates_per_query", "max_seeds", "refine_iterations"):
             if getattr(self, name) < 1:
                 raise ValueError(f"ReidParams.{name} must be >= 1, got {getattr(self, name)!r}")
@@ -198,7 +205,8 @@ class _Data:
     la: np.ndarray
     look: np.ndarray  # (pairs,) the query's look-alike count (compatible landmarks in the wide gate)
     distinct: np.ndarray  # (pairs,) bool
-    W: np.ndarray  # (pairs, 3, 3): (Σ_q + s² I)⁻¹
+    W: np.ndarray  # (pairs, 3, 3): (Σ_q + v I)⁻¹
+    iso: np.ndarray  # (pairs,) v = s² + κ² (e_q,max² + e_l,max²): the isotropic part of a pair's residual
 
 
 def gate_matrix(queries: Sequence[Query], landmarks: Sequence[MapLandmark], params: ReidParams
@@ -259,8 +267,8 @@ def fit_correction(Pq: np.ndarray, Pl: np.ndarray, w: np.ndarray, params: ReidPa
 
 
 def _residual_d2(T: np.ndarray, data: _Data) -> np.ndarray:
-    """``rᵀ (R Σ_q Rᵀ + s² I)⁻¹ r`` for every pair, ``r = T p_q − p_l``; as ``R Σ Rᵀ + s² I =
-    R (Σ + s² I) Rᵀ``, that is ``uᵀ W u`` with ``u = Rᵀ r = p_q − Rᵀ (p_l − t)``."""
+    """``rᵀ (R Σ_q Rᵀ + v I)⁻¹ r`` for every pair, ``r = T p_q − p_l``; as ``R Σ Rᵀ + v I =
+    R (Σ + v I) Rᵀ``, that is ``uᵀ W u`` with ``u = Rᵀ r = p_q − Rᵀ (p_l − t)``."""
     R = T[:3, :3]
     u = data.Pq[data.qa] - (data.Pl[data.la] - T[:3, 3]) @ R
     return np.einsum("ni,nij,nj->n", u, data.W, u)
@@ -268,8 +276,8 @@ def _residual_d2(T: np.ndarray, data: _Data) -> np.ndarray:
 
 def correction_cov(Pq: np.ndarray, W: np.ndarray, params: ReidParams) -> np.ndarray:
     """6x6 covariance of the fitted correction (module docstring), (ω, v), from the query
-    points ``Pq`` (n, 3) and ``W = (Σ_q + s² I)⁻¹`` (n, 3, 3): with ``J_k = R B_k``,
-    ``B_k = [−[p_q]x, I]``, ``J_kᵀ (R (Σ_q + s² I) Rᵀ)⁻¹ J_k = B_kᵀ W_k B_k`` (R cancels)."""
+    points ``Pq`` (n, 3) and ``W = (Σ_q + v I)⁻¹`` (n, 3, 3): with ``J_k = R B_k``,
+    ``B_k = [−[p_q]x, I]``, ``J_kᵀ (R (Σ_q + v I) Rᵀ)⁻¹ J_k = B_kᵀ W_k B_k`` (R cancels)."""
     B = np.concatenate([-skew(Pq), np.broadcast_to(np.eye(3), (len(Pq), 3, 3))], axis=2)
     info = np.einsum("nki,nkl,nlj->ij", B, W, B)
     info[:3, :3] += np.eye(3) / params.rot_prior_sigma_rad**2
@@ -279,7 +287,6 @@ def correction_cov(Pq: np.ndarray, W: np.ndarray, params: ReidParams) -> np.ndar
 
 def _refine(T: np.ndarray, data: _Data, n_q: int, n_l: int, params: ReidParams):
     """Inliers of T, assigned one-to-one, T refitted, until stable: (pair indices, T, r-d²) or None."""
-    s2 = params.inlier_sigma_m**2
     prev = None
     for _ in range(params.refine_iterations):
         r2 = _residual_d2(T, data)
@@ -292,7 +299,7 @@ def _refine(T: np.ndarray, data: _Data, n_q: int, n_l: int, params: ReidParams):
         if prev is not None and np.array_equal(sel, prev):
             break
         prev = sel
-        w = 1.0 / (np.trace(data.Sq[data.qa[sel]], axis1=1, axis2=2) / 3 + s2)
+        w = 1.0 / (np.trace(data.Sq[data.qa[sel]], axis1=1, axis2=2) / 3 + data.iso[sel])
         T = fit_correction(data.Pq[data.qa[sel]], data.Pl[data.la[sel]], w, params)
     r2 = _residual_d2(T, data)
     if np.any(r2[prev] > params.inlier_chi2):
@@ -326,10 +333,12 @@ def hypotheses(queries: Sequence[Query], landmarks: Sequence[MapLandmark], param
     distinct = look[qa] <= 1
     if params.lone_needs_appearance:
         distinct &= has_q[qa] & has_l[la]
-    s2 = params.inlier_sigma_m**2
     Sq = np.stack([q.cov for q in queries]).astype(float)
+    size_q = np.array([np.max(q.extent) for q in queries])
+    size_l = np.array([np.max(m.extent) for m in landmarks])
+    iso = params.inlier_sigma_m**2 + params.centre_sigma_per_size**2 * (size_q[qa] ** 2 + size_l[la] ** 2)
     data = _Data(np.stack([q.position for q in queries]), Sq, np.stack([m.position for m in landmarks]),
-                 qa, la, look[qa], distinct, np.linalg.inv(Sq[qa] + s2 * np.eye(3)))
+                 qa, la, look[qa], distinct, np.linalg.inv(Sq[qa] + iso[:, None, None] * np.eye(3)), iso)
     # pair compatibility: a rigid correction preserves distances (uᵀ Σ u bounded by λmax: a loose
     # test, the verification below is exact)
     Xq, Xl, Sa = data.Pq[qa], data.Pl[la], data.Sq[qa]
@@ -337,7 +346,7 @@ def hypotheses(queries: Sequence[Query], landmarks: Sequence[MapLandmark], param
     nl = np.sqrt(np.maximum(np.sum(Xl**2, 1)[:, None] + np.sum(Xl**2, 1)[None] - 2 * Xl @ Xl.T, 0.0))
     lam = np.linalg.eigvalsh(Sa)[:, -1]
     A = ((qa[:, None] != qa[None]) & (la[:, None] != la[None])
-         & ((nq - nl) ** 2 <= params.distance_chi2 * (lam[:, None] + lam[None] + 2 * s2)))
+         & ((nq - nl) ** 2 <= params.distance_chi2 * (lam[:, None] + lam[None] + iso[:, None] + iso[None])))
     # hypothesise from seeds (best connected first), verify on all pairs
     order = np.lexsort((d2[qa, la], -A.sum(axis=1)))
     found: dict[tuple[int, ...], tuple] = {}
@@ -355,7 +364,7 @@ def hypotheses(queries: Sequence[Query], landmarks: Sequence[MapLandmark], param
             if not distinct[seed]:
                 groups = groups[:-1]
         for group in groups:
-            w = 1.0 / (np.trace(Sa[group], axis1=1, axis2=2) / 3 + s2)
+            w = 1.0 / (np.trace(Sa[group], axis1=1, axis2=2) / 3 + iso[group])
             T = fit_correction(data.Pq[qa[group]], data.Pl[la[group]], w, params)
             out = _refine(T, data, len(queries), len(landmarks), params)
             if out is not None:
