@@ -247,3 +247,34 @@ def test_reid_hypotheses_as_closures_a_wrong_lone_match_is_rejected():
     accepted, rejected = consistent_set(closures, odo, PCM_CHI2_99)
     assert accepted == [200, 230, 260, 300]
     assert list(rejected) == [250] and rejected[250].startswith("alone: no consistent partner")
+
+
+def test_chi2_cache_computes_each_pair_once_and_matches_the_matrix():
+    from egograph.backend import pcm
+    from egograph.backend.pcm import Chi2Cache
+
+    cs = consistent_closures(6) + [Closure(10, 1010, DRIFT @ exp([0, 0, 0, 0.4, 0, 0]), COV)]
+    cache = Chi2Cache(ODO)
+    calls = []
+    orig = pcm._chi2_pairs
+
+    def counting(closures, sigma, i, j):
+        calls.append(len(i))
+        return orig(closures, sigma, i, j)
+
+    pcm._chi2_pairs = counting
+    try:
+        first = cache.matrix(cs[:4])
+        order = [6, 2, 0, 5, 1, 4, 3]  # a different order: only the 21 - 6 new pairs are computed
+        M = cache.matrix([cs[k] for k in order])
+        again = cache.matrix(cs)
+    finally:
+        pcm._chi2_pairs = orig
+    assert calls == [6, 15]
+    np.testing.assert_allclose(first, pairwise_chi2(cs[:4], ODO))
+    np.testing.assert_allclose(again, pairwise_chi2(cs, ODO))
+    np.testing.assert_allclose(M, pairwise_chi2([cs[k] for k in order], ODO))
+    np.testing.assert_allclose(M, again[np.ix_(order, order)])  # the statistic does not depend on the order
+    assert consistent_set(cs, ODO, PCM_CHI2_99, chi2_matrix=again)[0] == [0, 1, 2, 3, 4, 5]
+    cache.forget([10])
+    assert all(10 not in k for k in cache._chi2) and len(cache._chi2) == 15

@@ -153,29 +153,25 @@ def _inverse(T: np.ndarray) -> np.ndarray:
     return Ti
 
 
-def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndarray,
-                  known: np.ndarray | None = None) -> np.ndarray:
-    """(N, N) symmetric matrix of the PCM statistic χ²_ij (module docstring), 0 on the diagonal.
-    ``known`` (K, K): the matrix of the first K closures from an earlier call; only
-    pairs with a later closure are computed."""
+def _check_sigma(odometry_sigma_per_frame: np.ndarray) -> np.ndarray:
     sigma = np.asarray(odometry_sigma_per_frame, dtype=np.float64)
     if sigma.shape != (6,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
         raise ValueError(f"odometry_sigma_per_frame must be 6 finite sigmas >= 0 (ω, v), got {sigma!r}")
-    n = len(closures)
-    M = np.zeros((n, n))
-    k0 = 0 if known is None else len(known)
-    if known is not None:
-        if k0 > n or np.shape(known) != (k0, k0):
-            raise ValueError(f"known must be a square matrix of at most {n} closures, got shape {np.shape(known)}")
-        M[:k0, :k0] = known
-    if n < 2 or k0 == n:
-        return M
+    return sigma
+
+
+def _chi2_pairs(closures: Sequence[Closure], sigma: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """χ²_ij (module docstring) for the index pairs (i, j), vectorised; each pair is taken
+    earlier closure (frame, then id) first, so that the value does not depend on the order."""
+    if len(i) == 0:
+        return np.zeros(0)
     C = np.stack([c.correction for c in closures])
     S = np.stack([c.cov for c in closures])
     F = np.array([c.frame for c in closures], dtype=np.float64)
+    ids = np.array([c.id for c in closures])
     piv = np.stack([np.zeros(3) if c.pivot is None else c.pivot for c in closures])
-    i, j = np.triu_indices(n, 1)
-    i, j = i[j >= k0], j[j >= k0]
+    swap = (F[i] > F[j]) | ((F[i] == F[j]) & (ids[i] > ids[j]))
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
     D = _inverse(C[i]) @ C[j]
     xi = se3_log(D)
     A = adjoint(_inverse(D))
@@ -184,9 +180,55 @@ def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndar
     AP = adjoint(P)
     odo = np.abs(F[i] - F[j])[:, None, None] * (AP * sigma**2) @ np.swapaxes(AP, 1, 2)
     cov = A @ S[i] @ np.swapaxes(A, 1, 2) + S[j] + odo
-    m = np.einsum("ni,ni->n", xi, np.linalg.solve(cov, xi[..., None])[..., 0])
-    M[i, j] = M[j, i] = m
+    return np.einsum("ni,ni->n", xi, np.linalg.solve(cov, xi[..., None])[..., 0])
+
+
+def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndarray,
+                  known: np.ndarray | None = None) -> np.ndarray:
+    """(N, N) symmetric matrix of the PCM statistic χ²_ij (module docstring), 0 on the diagonal.
+    ``known`` (K, K): the matrix of the first K closures from an earlier call; only
+    pairs with a later closure are computed."""
+    sigma = _check_sigma(odometry_sigma_per_frame)
+    n = len(closures)
+    M = np.zeros((n, n))
+    k0 = 0 if known is None else len(known)
+    if known is not None:
+        if k0 > n or np.shape(known) != (k0, k0):
+            raise ValueError(f"known must be a square matrix of at most {n} closures, got shape {np.shape(known)}")
+        M[:k0, :k0] = known
+    i, j = np.triu_indices(n, 1)
+    i, j = i[j >= k0], j[j >= k0]
+    M[i, j] = M[j, i] = _chi2_pairs(closures, sigma, i, j)
     return M
+
+
+class Chi2Cache:
+    """χ²_ij by closure id pair, for a caller that runs :func:`consistent_set` again and
+    again over a changing set: each pair is computed once (closures are immutable, so
+    an id stands for one closure; :meth:`forget` the ids that are gone)."""
+
+    def __init__(self, odometry_sigma_per_frame: np.ndarray) -> None:
+        self.sigma = _check_sigma(odometry_sigma_per_frame)
+        self._chi2: dict[tuple[int, int], float] = {}
+
+    def matrix(self, closures: Sequence[Closure]) -> np.ndarray:
+        """The :func:`pairwise_chi2` matrix of ``closures``, computing only pairs not seen before."""
+        n = len(closures)
+        ids = [int(c.id) for c in closures]
+        i, j = np.triu_indices(n, 1)
+        keys = [(min(ids[a], ids[b]), max(ids[a], ids[b])) for a, b in zip(i.tolist(), j.tolist())]
+        todo = np.array([k not in self._chi2 for k in keys], dtype=bool)
+        if todo.any():
+            new = _chi2_pairs(closures, self.sigma, i[todo], j[todo])
+            self._chi2.update(zip((k for k, t in zip(keys, todo) if t), new.tolist()))
+        M = np.zeros((n, n))
+        M[i, j] = M[j, i] = [self._chi2[k] for k in keys]
+        return M
+
+    def forget(self, ids) -> None:
+        """Drop every pair with one of ``ids``."""
+        gone = {int(k) for k in ids}
+        self._chi2 = {k: v for k, v in self._chi2.items() if k[0] not in gone and k[1] not in gone}
 
 
 def grow_clique(A: np.ndarray, seed: int) -> np.ndarray:
@@ -276,7 +318,7 @@ def consistent_set(
 
     ``chi2_threshold``: e.g. :data:`PCM_CHI2_99`. ``chi2_matrix``: the
     :func:`pairwise_chi2` of these closures, when the caller keeps it (an
-    incremental caller extends it with ``known=``). Raises ValueError on
+    incremental caller extends it with ``known=``, or asks a :class:`Chi2Cache`). Raises ValueError on
     repeated ids, bad sigmas or a bad threshold (degenerate covariances and
     non-rigid corrections already fail when the :class:`Closure` is built)."""
     ids = [int(c.id) for c in closures]
@@ -286,6 +328,7 @@ def consistent_set(
     if not np.isfinite(thr) or thr <= 0:
         raise ValueError(f"chi2_threshold must be > 0, got {chi2_threshold!r}")
     n = len(closures)
+    _check_sigma(odometry_sigma_per_frame)
     M = pairwise_chi2(closures, odometry_sigma_per_frame) if chi2_matrix is None else np.asarray(chi2_matrix, float)
     if M.shape != (n, n):
         raise ValueError(f"chi2_matrix must be {n}x{n}, got shape {M.shape}")
