@@ -254,6 +254,10 @@ def test_bad_inputs_raise_clear_errors():
         Query(5, qs[0].position, np.eye(2), qs[0].extent, None)
     with pytest.raises(ValueError, match="landmark 9: position"):
         MapLandmark(9, [0.0, np.inf, 0.0], np.eye(3), [1.0, 1.0, 1.0], None)
+    with pytest.raises(ValueError, match="query 6: embedding must be a finite non-zero"):
+        Query(6, [0, 0, 0], np.eye(3), [1, 1, 1], np.zeros(8))
+    with pytest.raises(ValueError, match="landmark 10: embedding must be a finite non-zero"):
+        MapLandmark(10, [0, 0, 0], np.eye(3), [1, 1, 1], np.full(8, np.nan))
     with pytest.raises(ValueError, match="embeddings have"):
         hypotheses([Query(1, [0, 0, 0], np.eye(3) * 1e-4, [1, 1, 1], np.ones(4) / 2)],
                    [MapLandmark(1, [0, 0, 0], np.eye(3) * 1e-2, [1, 1, 1], np.ones(9) / 3)], ReidParams())

@@ -87,6 +87,15 @@ def _vec(x, n: int, what: str, label: str) -> np.ndarray:
     return a
 
 
+def _emb(x, label: str) -> np.ndarray | None:
+    if x is None:
+        return None
+    a = np.asarray(x, dtype=np.float64)
+    if a.ndim != 1 or a.size == 0 or not np.all(np.isfinite(a)) or not np.linalg.norm(a) > 0:
+        raise ValueError(f"{label}: embedding must be a finite non-zero (D,) vector or None")
+    return a
+
+
 def _mat3(x, label: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.shape != (3, 3):
@@ -107,6 +116,7 @@ class MapLandmark:
     def __post_init__(self) -> None:
         label = f"landmark {self.track_id}"
         object.__setattr__(self, "position", _vec(self.position, 3, "position", label))
+        object.__setattr__(self, "embedding", _emb(self.embedding, label))
         object.__setattr__(self, "cov", _mat3(self.cov, label))
         object.__setattr__(self, "extent", _vec(self.extent, 3, "extent", label))
 
@@ -124,6 +134,7 @@ class Query:
     def __post_init__(self) -> None:
         label = f"query {self.index}"
         object.__setattr__(self, "position", _vec(self.position, 3, "position", label))
+        object.__setattr__(self, "embedding", _emb(self.embedding, label))
         object.__setattr__(self, "cov", _mat3(self.cov, label))
         object.__setattr__(self, "extent", _vec(self.extent, 3, "extent", label))
 
