@@ -23,35 +23,39 @@ one rigid correction explains. Pure numpy/scipy: no graph, no tracker state.
 
 **Constellations.** All queries of a frame are placed with the same camera
 estimate, so the true matches share ONE drift: ``p_l ≈ T p_q`` for one rigid
-T. A rigid T preserves distances, so candidate pairs a = (q, l), b = (q', l')
-can share a correction only when ``(|p_q − p_q'| − |p_l − p_l'|)² ≤
-χ²₁(inlier_prob) (λmax(Σ_q) + λmax(Σ_q') + v_a + v_b)`` (a bound of the
-variance of the distance difference; v = s² + ... below, s = ``inlier_sigma_m``
-the landmarks' accuracy relative to each other: the common drift cancels in a
-distance). Each query
-keeps its ``max_candidates_per_query`` nearest candidates (d²). Hypothesise and verify (RANSAC-style,
-deterministic): each seed pair grows a greedy clique of that compatibility
-graph; T is fitted to it, verified on every candidate pair at once (inlier
-when ``r = T p_q − p_l``, ``rᵀ (R Σ_q Rᵀ + v I)⁻¹ r ≤ χ²₃(inlier_prob)``,
-``v = s² + κ² (e_q² + e_l²)``, e the largest box sizes, κ =
-``centre_sigma_per_size``, default 0: a box centre seen from one side moves
-towards the seen surfaces, which the caller's Σ_q may already hold),
-the inliers assigned one-to-one (Hungarian: most matches, then lowest summed
-r-Mahalanobis), T refitted, until the set is stable.
+T. Each query keeps its ``max_candidates_per_query`` nearest candidates (d²).
+A pair's residual after the correction has the covariance ``R Σ_q Rᵀ + ρ I``,
+``ρ = s² + κ² (e_q² + e_l²)``: s = ``inlier_sigma_m`` the landmarks' accuracy
+relative to each other (the common drift is gone), e the largest box sizes and
+κ = ``centre_sigma_per_size`` (default 0: a box seen from one side has its
+centre towards the seen surfaces, which the caller's Σ_q may already hold).
 
-**Fit** of T, weights ``w = 1 / (tr Σ_q / 3 + v)``: with ≥
-``full_rotation_min_pairs`` pairs whose query points are off a line (√ of
-the 2nd eigenvalue of their weighted scatter ≥ ``min_spread_m``), Kabsch /
-Umeyama without scale, ``R = argmin Σ w |(p_l − p̄_l) − R (p_q − p̄_q)|²``
-(SVD of the cross-covariance ``H = Σ w a bᵀ = U S Vᵀ``, ``R = V diag(1, 1,
-det(V Uᵀ)) Uᵀ``), ``t = p̄_l − R
-p̄_q``; else, given ``up_axis`` and a horizontal spread (RMS distance from the
-centroid across up) ≥ ``min_spread_m / 2`` (two points ``min_spread_m`` apart), a
-yaw θ about it, ``θ = atan2(Σ w up·(a⊥ × b⊥), Σ w a⊥·b⊥)`` (a, b the centred
-query and landmark points, ⊥ their parts across up); else translation only.
+1. A rigid T preserves distances, so pairs a = (q, l), b = (q', l') can share a
+   correction only when ``(|p_q − p_q'| − |p_l − p_l'|)² ≤ χ²₁(inlier_prob)
+   (λmax(Σ_q) + λmax(Σ_q') + ρ_a + ρ_b)`` (a bound of the variance of the
+   distance difference).
+2. Hypothesise and verify (RANSAC-style, deterministic): each seed pair grows
+   a greedy clique of that compatibility graph; T is fitted to it and verified
+   on every candidate pair at once, inlier when ``r = T p_q − p_l`` has
+   ``rᵀ (R Σ_q Rᵀ + ρ I)⁻¹ r ≤ χ²₃(inlier_prob)``; the inliers are assigned
+   one-to-one (Hungarian: most matches, then lowest summed r-Mahalanobis) and
+   T refitted, until the set is stable.
+
+**Fit** of T, weights ``w = 1 / (tr Σ_q / 3 + ρ)``, a and b the centred query
+and landmark points:
+
+* ≥ ``full_rotation_min_pairs`` pairs off a line (√ of the 2nd eigenvalue of
+  the weighted scatter of a ≥ ``min_spread_m``): Kabsch / Umeyama without
+  scale, ``R = argmin Σ w |b − R a|²`` = ``V diag(1, 1, det(V Uᵀ)) Uᵀ`` from the
+  SVD ``Σ w a bᵀ = U S Vᵀ``, ``t = p̄_l − R p̄_q``;
+* else, given ``up_axis`` and a horizontal spread (RMS distance of a across
+  up) ≥ ``min_spread_m / 2`` (two points ``min_spread_m`` apart): a yaw about
+  up, ``θ = atan2(Σ w up·(a⊥ × b⊥), Σ w a⊥·b⊥)`` (⊥: the part across up);
+* else a translation.
+
 Its covariance (``Hypothesis.cov``, (ω, v) with ``T = T̂ Exp(ξ)``, GTSAM's
 convention) is ``(Σ_k J_kᵀ W_k J_k + diag(σ_r⁻², 0))⁻¹``, ``J_k = R[−[p_q]x,
-I]``, ``W_k = (R Σ_q Rᵀ + v I)⁻¹``, σ_r = ``rot_prior_sigma_rad`` bounding
+I]``, ``W_k = (R Σ_q Rᵀ + ρ I)⁻¹``, σ_r = ``rot_prior_sigma_rad`` bounding
 the rotation a fit with few pairs cannot see.
 
 **Support.** ``score = n + (1 − mean r-Mahalanobis / χ²₃(inlier_prob)) / 2``
@@ -216,8 +220,8 @@ class _Data:
     la: np.ndarray
     look: np.ndarray  # (pairs,) the query's look-alike count (compatible landmarks in the wide gate)
     distinct: np.ndarray  # (pairs,) bool
-    W: np.ndarray  # (pairs, 3, 3): (Σ_q + v I)⁻¹
-    iso: np.ndarray  # (pairs,) v = s² + κ² (e_q,max² + e_l,max²): the isotropic part of a pair's residual
+    W: np.ndarray  # (pairs, 3, 3): (Σ_q + ρ I)⁻¹
+    iso: np.ndarray  # (pairs,) ρ = s² + κ² (e_q² + e_l²): the isotropic part of a pair's residual
 
 
 def gate_matrix(queries: Sequence[Query], landmarks: Sequence[MapLandmark], params: ReidParams
@@ -278,8 +282,8 @@ def fit_correction(Pq: np.ndarray, Pl: np.ndarray, w: np.ndarray, params: ReidPa
 
 
 def _residual_d2(T: np.ndarray, data: _Data) -> np.ndarray:
-    """``rᵀ (R Σ_q Rᵀ + v I)⁻¹ r`` for every pair, ``r = T p_q − p_l``; as ``R Σ Rᵀ + v I =
-    R (Σ + v I) Rᵀ``, that is ``uᵀ W u`` with ``u = Rᵀ r = p_q − Rᵀ (p_l − t)``."""
+    """``rᵀ (R Σ_q Rᵀ + ρ I)⁻¹ r`` for every pair, ``r = T p_q − p_l``; as ``R Σ Rᵀ + ρ I =
+    R (Σ + ρ I) Rᵀ``, that is ``uᵀ W u`` with ``u = Rᵀ r = p_q − Rᵀ (p_l − t)``."""
     R = T[:3, :3]
     u = data.Pq[data.qa] - (data.Pl[data.la] - T[:3, 3]) @ R
     return np.einsum("ni,nij,nj->n", u, data.W, u)
@@ -287,8 +291,8 @@ def _residual_d2(T: np.ndarray, data: _Data) -> np.ndarray:
 
 def correction_cov(Pq: np.ndarray, W: np.ndarray, params: ReidParams) -> np.ndarray:
     """6x6 covariance of the fitted correction (module docstring), (ω, v), from the query
-    points ``Pq`` (n, 3) and ``W = (Σ_q + v I)⁻¹`` (n, 3, 3): with ``J_k = R B_k``,
-    ``B_k = [−[p_q]x, I]``, ``J_kᵀ (R (Σ_q + v I) Rᵀ)⁻¹ J_k = B_kᵀ W_k B_k`` (R cancels)."""
+    points ``Pq`` (n, 3) and ``W = (Σ_q + ρ I)⁻¹`` (n, 3, 3): with ``J_k = R B_k``,
+    ``B_k = [−[p_q]x, I]``, ``J_kᵀ (R (Σ_q + ρ I) Rᵀ)⁻¹ J_k = B_kᵀ W_k B_k`` (R cancels)."""
     B = np.concatenate([-skew(Pq), np.broadcast_to(np.eye(3), (len(Pq), 3, 3))], axis=2)
     info = np.einsum("nki,nkl,nlj->ij", B, W, B)
     info[:3, :3] += np.eye(3) / params.rot_prior_sigma_rad**2
