@@ -107,7 +107,7 @@ def test_two_pairs_fit_yaw_about_the_up_axis_one_pair_a_translation():
     assert h.pairs == ((100, 0), (101, 1)) and h.supported
     assert rot_err_deg(h.correction, DRIFT) < 0.01
     assert np.allclose(h.correction, DRIFT, atol=1e-9)
-    # without an up axis two pairs get a translation (no rotation is fitted), and then fit only one
+    # without an up axis two pairs get a translation: no rotation is fitted
     hs = hypotheses(qs[:2], lms, ReidParams(min_constellation=2))
     assert np.allclose(hs[0].correction[:3, :3], np.eye(3))
     # one distinctive pair: a translation, supported
