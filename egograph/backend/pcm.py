@@ -27,11 +27,11 @@ threshold is the 6-dof χ² quantile, :data:`PCM_CHI2_99` =
 ``chi2.ppf(0.99, 6)`` = 16.81: a consistent pair fails it 1 % of the time.
 
 The accepted set is the **maximum clique** of the consistency graph (every
-accepted pair is consistent), exact (``networkx.max_weight_clique``, node
-weights = a large constant + the node's degree, so that among cliques of
-equal size the one whose members agree with more closures wins) up to
-``exact_limit`` closures, a greedy clique from each of the best-connected
-seeds above. A clique of one closure among several is no evidence: then
+accepted pair is consistent), exact up to ``exact_limit`` closures (a
+maximum-weight clique by branch and bound with a colouring bound, node weights
+= a large constant + the node's degree, so that among cliques of equal size
+the one whose members agree with more closures wins), above that the largest
+greedy clique grown from the best-connected seeds. A clique of one closure among several is no evidence: then
 nothing is accepted. Every rejected closure gets a reason.
 """
 
@@ -40,7 +40,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import networkx as nx
 import numpy as np
 from scipy.spatial.transform import Rotation
 from scipy.stats import chi2
@@ -110,7 +109,7 @@ class Closure:
             object.__setattr__(self, "pivot", p)
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
+def skew(v: np.ndarray) -> np.ndarray:
     """(N, 3) -> (N, 3, 3) cross-product matrices."""
     W = np.zeros(v.shape[:-1] + (3, 3))
     W[..., 0, 1], W[..., 0, 2], W[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
@@ -128,7 +127,7 @@ def se3_log(T: np.ndarray) -> np.ndarray:
     ths = np.where(small, 1.0, th)
     c = np.where(small, 1.0 / 12.0 + th**2 / 720.0,
                  (1.0 - ths * np.sin(ths) / (2.0 * (1.0 - np.cos(ths)))) / ths**2)
-    W = _skew(w)
+    W = skew(w)
     Vinv = np.eye(3) - 0.5 * W + c[:, None, None] * (W @ W)
     return np.concatenate([w, np.einsum("nij,nj->ni", Vinv, T[:, :3, 3])], axis=1)
 
@@ -141,7 +140,7 @@ def adjoint(T: np.ndarray) -> np.ndarray:
     A = np.zeros((len(T), 6, 6))
     A[:, :3, :3] = R
     A[:, 3:, 3:] = R
-    A[:, 3:, :3] = _skew(t) @ R
+    A[:, 3:, :3] = skew(t) @ R
     return A
 
 
@@ -154,20 +153,25 @@ def _inverse(T: np.ndarray) -> np.ndarray:
     return Ti
 
 
-def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndarray) -> np.ndarray:
-    """(N, N) symmetric matrix of the PCM statistic χ²_ij (module docstring), 0 on the diagonal."""
-    n = len(closures)
-    M = np.zeros((n, n))
-    if n < 2:
-        return M
+def _check_sigma(odometry_sigma_per_frame: np.ndarray) -> np.ndarray:
     sigma = np.asarray(odometry_sigma_per_frame, dtype=np.float64)
     if sigma.shape != (6,) or not np.all(np.isfinite(sigma)) or np.any(sigma < 0):
         raise ValueError(f"odometry_sigma_per_frame must be 6 finite sigmas >= 0 (ω, v), got {sigma!r}")
+    return sigma
+
+
+def _chi2_pairs(closures: Sequence[Closure], sigma: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """χ²_ij (module docstring) for the index pairs (i, j), vectorised; each pair is taken
+    earlier closure (frame, then id) first, so that the value does not depend on the order."""
+    if len(i) == 0:
+        return np.zeros(0)
     C = np.stack([c.correction for c in closures])
     S = np.stack([c.cov for c in closures])
     F = np.array([c.frame for c in closures], dtype=np.float64)
+    ids = np.array([c.id for c in closures])
     piv = np.stack([np.zeros(3) if c.pivot is None else c.pivot for c in closures])
-    i, j = np.triu_indices(n, 1)
+    swap = (F[i] > F[j]) | ((F[i] == F[j]) & (ids[i] > ids[j]))
+    i, j = np.where(swap, j, i), np.where(swap, i, j)
     D = _inverse(C[i]) @ C[j]
     xi = se3_log(D)
     A = adjoint(_inverse(D))
@@ -176,25 +180,118 @@ def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndar
     AP = adjoint(P)
     odo = np.abs(F[i] - F[j])[:, None, None] * (AP * sigma**2) @ np.swapaxes(AP, 1, 2)
     cov = A @ S[i] @ np.swapaxes(A, 1, 2) + S[j] + odo
-    m = np.einsum("ni,ni->n", xi, np.linalg.solve(cov, xi[..., None])[..., 0])
-    M[i, j] = M[j, i] = m
+    return np.einsum("ni,ni->n", xi, np.linalg.solve(cov, xi[..., None])[..., 0])
+
+
+def pairwise_chi2(closures: Sequence[Closure], odometry_sigma_per_frame: np.ndarray,
+                  known: np.ndarray | None = None) -> np.ndarray:
+    """(N, N) symmetric matrix of the PCM statistic χ²_ij (module docstring), 0 on the diagonal.
+    ``known`` (K, K): the matrix of the first K closures from an earlier call; only
+    pairs with a later closure are computed."""
+    sigma = _check_sigma(odometry_sigma_per_frame)
+    n = len(closures)
+    M = np.zeros((n, n))
+    k0 = 0 if known is None else len(known)
+    if known is not None:
+        if k0 > n or np.shape(known) != (k0, k0):
+            raise ValueError(f"known must be a square matrix of at most {n} closures, got shape {np.shape(known)}")
+        M[:k0, :k0] = known
+    i, j = np.triu_indices(n, 1)
+    i, j = i[j >= k0], j[j >= k0]
+    M[i, j] = M[j, i] = _chi2_pairs(closures, sigma, i, j)
     return M
 
 
+class Chi2Cache:
+    """χ²_ij by closure id pair, for a caller that runs :func:`consistent_set` again and
+    again over a changing set: each pair is computed once (closures are immutable, so
+    an id stands for one closure; :meth:`forget` the ids that are gone)."""
+
+    def __init__(self, odometry_sigma_per_frame: np.ndarray) -> None:
+        self.sigma = _check_sigma(odometry_sigma_per_frame)
+        self._chi2: dict[tuple[int, int], float] = {}
+
+    def matrix(self, closures: Sequence[Closure]) -> np.ndarray:
+        """The :func:`pairwise_chi2` matrix of ``closures``, computing only pairs not seen before."""
+        n = len(closures)
+        ids = [int(c.id) for c in closures]
+        i, j = np.triu_indices(n, 1)
+        keys = [(min(ids[a], ids[b]), max(ids[a], ids[b])) for a, b in zip(i.tolist(), j.tolist())]
+        todo = np.array([k not in self._chi2 for k in keys], dtype=bool)
+        if todo.any():
+            new = _chi2_pairs(closures, self.sigma, i[todo], j[todo])
+            self._chi2.update(zip((k for k, t in zip(keys, todo) if t), new.tolist()))
+        M = np.zeros((n, n))
+        M[i, j] = M[j, i] = [self._chi2[k] for k in keys]
+        return M
+
+    def forget(self, ids) -> None:
+        """Drop every pair with one of ``ids``."""
+        gone = {int(k) for k in ids}
+        self._chi2 = {k: v for k, v in self._chi2.items() if k[0] not in gone and k[1] not in gone}
+
+
+def grow_clique(A: np.ndarray, seed: int) -> np.ndarray:
+    """A maximal clique of the boolean adjacency ``A`` grown greedily from ``seed``: add
+    the candidate with most neighbours among the candidates (counts kept up to date, O(n²))."""
+    mask = A[seed].copy()
+    counts = A[:, mask].sum(axis=1)
+    members = [int(seed)]
+    while mask.any():
+        cand = np.flatnonzero(mask)
+        k = int(cand[np.argmax(counts[cand])])
+        members.append(k)
+        keep = mask & A[k]
+        counts -= A[:, mask & ~keep].sum(axis=1)
+        mask = keep
+    return np.asarray(members)
+
+
 def _greedy_clique(A: np.ndarray, seeds: int = 16) -> list[int]:
-    """A large clique of adjacency ``A``: from each of the ``seeds`` best-connected
-    nodes, repeatedly add the candidate with most neighbours among the candidates."""
-    deg = A.sum(axis=1)
-    best: list[int] = []
-    for s in np.argsort(-deg, kind="stable")[:seeds]:
-        members, cand = [int(s)], np.flatnonzero(A[s])
-        while cand.size:
-            k = int(cand[np.argmax(A[np.ix_(cand, cand)].sum(axis=1))])
-            members.append(k)
-            cand = cand[A[k, cand] & (cand != k)]
-        if len(members) > len(best):
-            best = members
-    return best
+    """The largest of the greedy cliques grown from the ``seeds`` best-connected nodes."""
+    order = np.argsort(-A.sum(axis=1), kind="stable")[:seeds]
+    return max((grow_clique(A, int(s)).tolist() for s in order), key=len)
+
+
+def _exact_clique(A: np.ndarray, w: Sequence[int]) -> list[int]:
+    """Maximum-weight clique of ``A`` by branch and bound on bitsets: the candidates are
+    coloured greedily (no two neighbours share a colour, so a clique takes at most one
+    node per colour) and a branch is cut when the clique's weight plus the colours'
+    largest weights cannot beat the best found."""
+    n = len(A)
+    order = np.argsort(-A.sum(axis=1), kind="stable")  # bit b = node order[b]: best connected first
+    nbr = [sum(1 << int(b) for b in np.flatnonzero(A[order[a]][order])) for a in range(n)]
+    wt = [int(w[order[a]]) for a in range(n)]
+    best = [0, 0]  # bits, weight
+
+    def coloured(P: int) -> list[tuple[int, int]]:
+        """The nodes of P by colour class, each with the summed top weights up to its class."""
+        out, total = [], 0
+        while P:
+            Q, top, cls = P, 0, []
+            while Q:
+                v = (Q & -Q).bit_length() - 1
+                Q &= ~nbr[v] & ~(1 << v)
+                P &= ~(1 << v)
+                top = max(top, wt[v])
+                cls.append(v)
+            total += top
+            out.extend((v, total) for v in cls)
+        return out
+
+    def expand(C: int, Cw: int, P: int) -> None:
+        for v, bound in reversed(coloured(P)):
+            if Cw + bound <= best[1]:
+                return
+            sub = P & nbr[v]
+            if sub:
+                expand(C | (1 << v), Cw + wt[v], sub)
+            elif Cw + wt[v] > best[1]:
+                best[0], best[1] = C | (1 << v), Cw + wt[v]
+            P &= ~(1 << v)
+
+    expand(0, 0, (1 << n) - 1)
+    return sorted(int(order[b]) for b in range(n) if best[0] >> b & 1)
 
 
 def max_clique(A: np.ndarray, exact_limit: int = 60) -> list[int]:
@@ -206,11 +303,7 @@ def max_clique(A: np.ndarray, exact_limit: int = 60) -> list[int]:
     if n > exact_limit:
         return sorted(_greedy_clique(A))
     deg = A.sum(axis=1)
-    G = nx.Graph()
-    G.add_nodes_from((k, {"w": int(n * n + 1 + deg[k])}) for k in range(n))
-    G.add_edges_from(zip(*np.nonzero(np.triu(A, 1))))
-    clique, _ = nx.max_weight_clique(G, weight="w")
-    return sorted(int(k) for k in clique)
+    return _exact_clique(A, [n * n + 1 + int(d) for d in deg])
 
 
 def consistent_set(
@@ -218,13 +311,16 @@ def consistent_set(
     odometry_sigma_per_frame: np.ndarray,
     chi2_threshold: float,
     exact_limit: int = 60,
+    chi2_matrix: np.ndarray | None = None,
 ) -> tuple[list[int], dict[int, str]]:
     """PCM: the ids of the largest set of mutually consistent closures, and a
     reason for each rejected id (module docstring for the test).
 
-    ``chi2_threshold``: e.g. :data:`PCM_CHI2_99`. Raises ValueError on repeated
-    ids, bad sigmas or a bad threshold (degenerate covariances and non-rigid
-    corrections already fail when the :class:`Closure` is built)."""
+    ``chi2_threshold``: e.g. :data:`PCM_CHI2_99`. ``chi2_matrix``: the
+    :func:`pairwise_chi2` of these closures, when the caller keeps it (an
+    incremental caller extends it with ``known=``, or asks a :class:`Chi2Cache`). Raises ValueError on
+    repeated ids, bad sigmas or a bad threshold (degenerate covariances and
+    non-rigid corrections already fail when the :class:`Closure` is built)."""
     ids = [int(c.id) for c in closures]
     if len(set(ids)) != len(ids):
         raise ValueError(f"closure ids must be unique, got {ids}")
@@ -232,7 +328,10 @@ def consistent_set(
     if not np.isfinite(thr) or thr <= 0:
         raise ValueError(f"chi2_threshold must be > 0, got {chi2_threshold!r}")
     n = len(closures)
-    M = pairwise_chi2(closures, odometry_sigma_per_frame)
+    _check_sigma(odometry_sigma_per_frame)
+    M = pairwise_chi2(closures, odometry_sigma_per_frame) if chi2_matrix is None else np.asarray(chi2_matrix, float)
+    if M.shape != (n, n):
+        raise ValueError(f"chi2_matrix must be {n}x{n}, got shape {M.shape}")
     if n == 0:
         return [], {}
     A = M <= thr
