@@ -184,8 +184,10 @@ class LoopsConfig:
     vio_walk_r_rad: float = 0.001  # open_loop odometry: random walk, radians per sqrt(frame)
     drift_fraction: float = 0.03  # open-loop VIO drifts by up to this fraction of the distance walked (1-3 %)
     drift_rad_per_m: float = 0.003  # ... and turns (yaw) by up to this per metre walked
-    vio_prior_sigma_t: float = 2.0  # absolute prior of every keyframe but the first (open loop: barely)
-    vio_prior_sigma_r: float = 0.3  # absolute prior of every keyframe but the first, radians
+    vio_prior_sigma_t: float = 2.0  # fixed-lag window on open-loop poses (closure off): weak absolute prior, metres
+    vio_prior_sigma_r: float = 0.3  # ... radians
+    vio_tilt_sigma_rad: float = 0.003  # keyframe graph: gravity prior on each keyframe's up (roll/pitch; VIO ~0.1-0.2 deg), rad
+    up_axis: str = "auto"  # gravity "up" of the input's world: auto (ADT: y, else z) | z | y | -y | -z
     keyframe_every: int = 10  # frames between keyframes at most
     keyframe_distance_m: float = 0.3  # ... or this far travelled
     keyframe_angle_rad: float = 0.26  # ... or turned by this much

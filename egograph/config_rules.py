@@ -87,6 +87,7 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("sparse.segmenter", Rule(choices=("sequence",))),
     ("sparse.lifter", Rule(choices=("geometric", "onnx"))),
     ("sparse.up_axis", Rule(choices=("auto", "z", "y", "-y", "-z"))),
+    ("loops.up_axis", Rule(choices=("auto", "z", "y", "-y", "-z"))),
     ("sparse.outlier_method", Rule(choices=("cluster", "mode", "mad"))),
     ("sparse.hand_source", Rule(choices=("masks", "mps"))),
     ("sparse.propagator", Rule(choices=("lk", "sam2"))),

@@ -245,3 +245,38 @@ def test_keyframe_graph_retires_the_past_of_moved_objects():
     assert est.counts["motion"] > len([r for r in est.records if r.kind == "motion"])  # added > held
     keyed = {k for r in est.records for k in r.keys}
     assert all(est.isam.valueExists(k) for k in keyed)
+
+
+def test_open_loop_keyframes_get_a_gravity_prior_and_no_absolute_pose_prior():
+    """Open-loop VIO observes roll and pitch (gravity), never yaw or position:
+    a keyframe after the first gets an attitude factor that ignores a yaw or a
+    shift of the camera and penalises a tilt; no pose prior pulls the keyframes
+    back onto the drifted input."""
+    import gtsam
+    from scipy.spatial.transform import Rotation
+
+    from factors.records import to_factor
+
+    pb, _ = revisit_problem()
+    est = KeyframeSlamEstimator(loop_cfg())
+    est.closer.L.reid_every = 10 ** 9
+    run(est, pb.results[:40])
+    counts = est.stats()["factors"]
+    assert counts.get("camera_prior") == 1  # the gauge only
+    assert counts.get("gravity", 0) >= 2
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_euler("zyx", [0.7, 0.1, -0.2]).as_matrix()
+    from factors.records import FactorRecord
+
+    f = to_factor(FactorRecord("gravity", (0,), T, np.array([0.01]), False, 0, None, direction=np.array([0.0, 0.0, 1.0])))
+
+    def err(R, t):
+        v = gtsam.Values()
+        P = np.eye(4)
+        P[:3, :3], P[:3, 3] = R, t
+        v.insert(0, gtsam.Pose3(P))
+        return f.error(v)
+
+    assert err(T[:3, :3], [0, 0, 0]) < 1e-12
+    assert err(Rotation.from_euler("z", 0.5).as_matrix() @ T[:3, :3], [3.0, -2.0, 1.0]) < 1e-12  # yaw, shift: free
+    assert err(Rotation.from_euler("x", 0.05).as_matrix() @ T[:3, :3], [0, 0, 0]) == pytest.approx(0.5 * 25, rel=0.02)

@@ -70,9 +70,14 @@ def resolve_pose_source(cfg: Config, meta: dict | None = None) -> str:
 
 
 def with_input(cfg: Config, meta: dict | None) -> Config:
-    """A copy of ``cfg`` with ``[loops] pose_source`` resolved from ``meta``."""
+    """A copy of ``cfg`` with ``[loops] pose_source`` and ``up_axis`` resolved from ``meta``."""
+    from egograph.sparse.config import resolve_up
+
     out = copy.deepcopy(cfg)
     out.loops.pose_source = resolve_pose_source(cfg, meta)
+    if out.loops.up_axis == "auto":
+        up = resolve_up("auto", meta)
+        out.loops.up_axis = {(0, 0, 1): "z", (0, 1, 0): "y", (0, -1, 0): "-y", (0, 0, -1): "-z"}[tuple(int(x) for x in up)]
     return out
 
 
@@ -142,9 +147,12 @@ class KeyframeSlamEstimator:
     def __init__(self, cfg: Config, keep_raw: bool = False) -> None:
         from egograph.backend.loops import LoopCloser
 
+        from egograph.sparse.config import resolve_up
+
         self.cfg = cfg
         self.keys = OBJECT_KEYS
         L = cfg.loops
+        self.up = resolve_up(L.up_axis)  # "auto" here (no meta.json): +z
         bcfg = copy.deepcopy(cfg.backend)
         bcfg.slam_obs_every = max(int(L.keyframe_every), 1)  # about one factor per landmark per keyframe
         self.layer = ObjectLayer(bcfg, object_symbol="l", motion_symbol="o", camera_key=self._kf_key,
@@ -248,9 +256,9 @@ class KeyframeSlamEstimator:
                 T0 = self.kf_est[p] @ odo
                 recs.append(FactorRecord("odometry", (self.keys.camera(p), K), odo,
                                          vio_sigmas(self.cfg, t - p, self.walked[t] - self.walked[p]), False, t, None))
-                L = self.cfg.loops
-                recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(L.vio_prior_sigma_t, L.vio_prior_sigma_r),
-                                         False, t, None))
+                if self.cfg.loops.vio_tilt_sigma_rad > 0:  # VIO observes roll and pitch, nothing else absolute
+                    recs.append(FactorRecord("gravity", (K,), T_in, np.array([self.cfg.loops.vio_tilt_sigma_rad]),
+                                             False, t, None, direction=self.up))
             else:
                 T0 = T_in
                 recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(1e-3, 1e-3), False, t, None))
