@@ -186,9 +186,20 @@ class LoopsConfig:
     drift_rad_per_m: float = 0.003  # ... and turns (yaw) by up to this per metre walked
     vio_prior_sigma_t: float = 2.0  # absolute prior of every keyframe but the first (open loop: barely)
     vio_prior_sigma_r: float = 0.3  # absolute prior of every keyframe but the first, radians
+    # keyframe selection (backend/keyframes.py): never sooner than keyframe_min_gap frames after the last
+    # one; then a keyframe at keyframe_every frames, or after keyframe_distance_m / keyframe_angle_rad of
+    # input motion, or when the view changed (keyframe_min_covisible_fraction)
     keyframe_every: int = 10  # frames between keyframes at most
-    keyframe_distance_m: float = 0.3  # ... or this far travelled
-    keyframe_angle_rad: float = 0.26  # ... or turned by this much
+    keyframe_min_gap: int = 3  # frames between keyframes at least (a fast walk must not make every frame one)
+    keyframe_distance_m: float = 0.3  # ... or this far travelled (after keyframe_min_gap frames)
+    keyframe_angle_rad: float = 0.26  # ... or turned by this much (radians, after keyframe_min_gap frames)
+    keyframe_min_covisible_fraction: float = 0.5  # ... or when fewer of the objects seen now were seen at the keyframe
+    # bounded memory (online-slam; offline keeps every keyframe): while the graph holds more than
+    # keyframe_budget keyframes, a keyframe older than keyframe_cull_age_frames whose objects all have
+    # keyframe_cull_observers other keyframes observing them is culled (its odometry composed)
+    keyframe_budget: int = 300  # keyframes kept before redundant ones are culled (0: never cull)
+    keyframe_cull_observers: int = 3  # ... every object it observes has this many other observing keyframes
+    keyframe_cull_age_frames: int = 300  # ... and it is this many frames old (recent keyframes anchor re-identification)
     reid_every: int = 5  # frames between re-identification tries
     query_age_frames: int = 90  # tracks younger than this (not yet linked) are queries
     min_query_observations: int = 3  # ... seen at least this often (never moving)

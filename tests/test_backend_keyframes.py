@@ -1,0 +1,122 @@
+"""Keyframe selection and bounded memory of the keyframe pose graph (``online-slam`` on open-loop input)."""
+
+import copy
+
+import numpy as np
+
+from egograph.backend.keyframes import KeyframeSlamEstimator
+from egograph.backend.synthetic import make_problem
+from egograph.config import Config
+
+
+def open_loop_cfg(**loops):
+    cfg = Config()
+    cfg.loops.pose_source = "open_loop"
+    cfg.loops.closure = "on"
+    cfg.loops.reid_every = 10 ** 9  # these tests are about the pose graph, not re-identification
+    for k, v in loops.items():
+        setattr(cfg.loops, k, v)
+    return cfg
+
+
+def feed(est, results):
+    for r in copy.deepcopy(results):
+        est.update(r)
+    return est.finalize()
+
+
+def cam_err(T_est, T_ref):
+    return float(np.sqrt(np.mean(np.sum((T_est[:, :3, 3] - T_ref[:, :3, 3]) ** 2, axis=1))))
+
+
+def test_a_fast_walk_does_not_make_every_frame_a_keyframe():
+    # 20 cm and 0.2 rad per frame: distance / angle alone would take a keyframe every frame or two
+    pb = make_problem(n_frames=120, n_static=10, n_moving=0, obs_per_frame=5, seed=1, period_s=1.0)
+    est = KeyframeSlamEstimator(open_loop_cfg())
+    fin = feed(est, pb.results)
+    gaps = np.diff(est.kf_frames)
+    assert gaps.min() >= est.cfg.loops.keyframe_min_gap == 3
+    assert len(est.kf_frames) <= 120 // 3 + 1
+    assert gaps.max() <= est.cfg.loops.keyframe_every
+    assert np.isfinite(fin.cameras).all() and len(fin.cameras) == 120
+
+
+def test_a_changed_view_makes_a_keyframe_before_the_regular_one():
+    # a slow walk (keyframes every keyframe_every = 10 frames); from frame 45 on other objects are in view
+    pb = make_problem(n_frames=60, n_static=20, n_moving=0, obs_per_frame=5, seed=2, period_s=200.0)
+    for r in pb.results:
+        if r.frame_index >= 45:
+            for o in r.observations:
+                o.track_id += 500
+    est = KeyframeSlamEstimator(open_loop_cfg())
+    feed(est, pb.results)
+    assert est.kf_frames[:6] == [0, 10, 20, 30, 40, 45]
+    off = KeyframeSlamEstimator(open_loop_cfg(keyframe_min_covisible_fraction=0.0))
+    feed(off, pb.results)
+    assert off.kf_frames[:6] == [0, 10, 20, 30, 40, 50]
+
+
+def laps(n_frames, seed=3):
+    """A camera circling a room of 30 objects every 20 s (600 frames), drifting."""
+    return make_problem(n_frames=n_frames, n_static=30, n_moving=0, obs_per_frame=8, seed=seed, period_s=20.0,
+                        sigma_t=0.02, sigma_r=0.02, drift_yaw_per_s=0.002, drift_trans_per_s=0.006)
+
+
+def test_the_keyframe_budget_bounds_the_graph_on_revisited_ground():
+    budget = 60  # above what keyframe_cull_age_frames keeps anyway (300 frames: ~40 keyframes)
+    short, long_ = laps(900), laps(1800)
+    est = KeyframeSlamEstimator(open_loop_cfg(keyframe_budget=budget))
+    fin = feed(est, short.results)
+    est2 = KeyframeSlamEstimator(open_loop_cfg(keyframe_budget=budget))
+    fin2 = feed(est2, long_.results)
+    full = KeyframeSlamEstimator(open_loop_cfg(keyframe_budget=0))
+    fin_full = feed(full, long_.results)
+    st, st2, st_full = est.stats(), est2.stats(), full.stats()
+    assert st2["keyframes_culled"] > st["keyframes_culled"] > 0 and st_full["keyframes_culled"] == 0
+    assert len(est2.kf_frames) <= budget + 5
+    assert st_full["keyframes"] > 2.5 * budget
+    # twice the sequence, (about) the same graph; without the budget it grows with the sequence
+    assert st2["num_factors"] <= 1.2 * st["num_factors"] and st_full["num_factors"] > 1.8 * st2["num_factors"]
+    # culled keyframes left iSAM2; every key of a held record is in it
+    culled = {f for f, *_ in est2._culled}
+    assert not any(est2.isam.valueExists(est2.keys.camera(f)) for f in culled)
+    assert all(est2.isam.valueExists(k) for r in est2.records for k in r.keys)
+    assert est2.isam.getFactorsUnsafe().nrFactors() == len(est2.records)
+    # every frame keeps a camera: frames of culled keyframes ride on their neighbours
+    true = long_.T_world_camera_true
+    drifted = np.array([r.T_world_camera for r in long_.results])
+    assert len(fin2.cameras) == 1800 and np.isfinite(fin2.cameras).all()
+    assert cam_err(fin2.cameras, true) < 0.5 * cam_err(drifted, true)
+    assert cam_err(fin2.cameras, true) < 3 * cam_err(fin_full.cameras, true) + 0.01
+    assert len(fin.cameras) == 900
+
+
+def test_per_frame_observation_lists_are_summed_per_keyframe():
+    pb = laps(600)
+    est = KeyframeSlamEstimator(open_loop_cfg())
+    feed(est, pb.results)
+    n_obs = {}
+    for r in pb.results:
+        for o in r.observations:
+            n_obs[o.track_id] = n_obs.get(o.track_id, 0) + 1
+    kfs = set(np.unique(est.kf_of[:600]).tolist())
+    for key, (frames, _w) in est.layer.obs_frames.items():
+        j = est.keys.track_of(key)
+        old = [f for f in frames if f < est.kf_frames[-1]]
+        assert set(old) <= kfs  # one entry per keyframe that saw it
+        assert len(frames) <= n_obs[j] // 2 + est.cfg.loops.keyframe_every
+
+
+def test_the_final_trajectory_interpolates_the_keyframe_corrections():
+    pb = laps(200)
+    est = KeyframeSlamEstimator(open_loop_cfg())
+    fin = feed(est, pb.results)
+    for k in est.kf_frames:
+        np.testing.assert_allclose(fin.cameras[k], est.camera_pose(k), atol=1e-9)
+    a, b = est.kf_frames[3], est.kf_frames[4]
+    t = (a + b) // 2
+    Ca, Cb = (est.camera_pose(f) @ np.linalg.inv(est.inputs[f]) for f in (a, b))
+    C = fin.cameras[t] @ np.linalg.inv(est.inputs[t])
+    s = (est.walked[t] - est.walked[a]) / (est.walked[b] - est.walked[a])
+    np.testing.assert_allclose(C[:3, 3], Ca[:3, 3] + s * (Cb[:3, 3] - Ca[:3, 3]), atol=2e-3)
+    assert np.isfinite(fin.cameras).all()
