@@ -168,6 +168,10 @@ def run(mode: str, frames: int, marks: list[int], n_objects: int, n_movers: int,
                     row["factors"] = st.get("num_factors", st.get("window_factors"))
                     row["keys"] = st.get("num_keys", st.get("window_keys"))
                     row["layer_keys"] = len(estimator.layer.poses)
+                    if "keyframes" in st:  # the keyframe graph (pose_source = open_loop)
+                        row["keyframes"] = st["keyframes"]
+                        row["keyframes_culled"] = st.get("keyframes_culled", 0)
+                        row["obs_frame_entries"] = sum(len(f) for f, _ in estimator.layer.obs_frames.values())
                 rows.append(row)
                 print(f"  {mode:12s} {json.dumps(row)}", flush=True)
                 t_mark, last = now, t + 1

@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 from egograph.backend.base import FinalEstimate
 from egograph.backend.keyframes import KeyframeSlamEstimator
 from egograph.backend.layer import LayerUpdate
-from egograph.backend.offline import per_frame_estimates
+from egograph.backend.offline import offline_stats, per_frame_estimates
 from egograph.config import Config
 from egograph.geometry import invert_pose
 from egograph.observations import FrameResult, ObjectEstimate
@@ -80,6 +80,7 @@ class LoopClosedOfflineEstimator:
         self.live = KeyframeSlamEstimator(cfg, keep_raw=True)  # the whole history (no retirement) for the batch
         self.keys = self.live.keys
         self.batch_stats: dict = {}
+        self.batch_records: list[FactorRecord] = []
         self.hindsight: list[tuple[int, int]] = []
         self._relabels: list[tuple[int, int, np.ndarray]] = []
 
@@ -130,7 +131,7 @@ class LoopClosedOfflineEstimator:
 
     def finalize(self) -> FinalEstimate:
         live, layer = self.live, self.live.layer
-        live_final = live.finalize()
+        live._refresh_keyframes(all_of_them=True)
         t_end = max(live.inputs.n - 1, 0)
         recs = list(live.records)
         if self.cfg.loops.second_pass:
@@ -139,6 +140,7 @@ class LoopClosedOfflineEstimator:
                 recs += more
                 if not more:
                     break
+        self.batch_records = recs
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         cache = NoiseCache(layer.kernel)
         loops, keys = [], set()
@@ -148,7 +150,7 @@ class LoopClosedOfflineEstimator:
                 r = FactorRecord(r.kind, r.keys, r.measurement, r.sigmas, False, r.frame, r.track)  # GNC weighs it
             graph.add(to_factor(r, layer.kernel, cache))
             keys.update(r.keys)
-        est = live.isam.calculateEstimate()
+        est = live.isam.calculateEstimate()  # the warm start: the keyframe pass's estimate
         for k in keys:
             values.insert(k, est.atPose3(k) if est.exists(k) else gtsam.Pose3(layer.poses[k]))
         try:
@@ -157,16 +159,20 @@ class LoopClosedOfflineEstimator:
             msg = str(e).strip().splitlines()[0] if str(e).strip() else "RuntimeError"
             log.error("offline batch: GTSAM fault, keeping the online estimates: %s", msg)
             live.faults.solver.append((-1, msg))
+            live_final = live.finalize()
             live_final.stats = self.stats()
             return live_final
-        for f in live.kf_frames:
-            X = self.keys.camera(f)
-            if result.exists(X):
-                live.kf_est[f] = result.atPose3(X).matrix()
+        live.set_keyframe_estimates(result)
         poses = {k: result.atPose3(k).matrix() for k in result.keys() if self.keys.track_of(k) is not None}
         layer.set_poses(poses)
+        n = live.inputs.n
+        C_all = live._correction(np.arange(n)) if n else np.zeros((0, 4, 4))  # every frame's correction, once
+
+        def correction(frames: np.ndarray) -> np.ndarray:
+            return C_all[np.asarray(frames, dtype=np.intp)]
+
         marg = None
-        if self.cfg.backend.covariances:
+        if self.cfg.backend.covariances:  # one Marginals of the batch solution, one query per object
             try:
                 marg = gtsam.Marginals(graph, result)
             except RuntimeError as e:
@@ -183,49 +189,55 @@ class LoopClosedOfflineEstimator:
                 except RuntimeError:
                     cov = None
             covs[tr.key] = cov
-            T, ext, c = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, live._correction)
+            T, ext, c = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, correction)
             objects[j] = ObjectEstimate(j, T, ext, c, tr.moving)
         live.estimates = dict(objects)
-        n = live.inputs.n
-        cams = live._cameras(np.arange(n)) if n else np.zeros((0, 4, 4))
-        per_frame = per_frame_estimates(self.live.layer, poses, covs, n, correction=self.live._correction)
-        return FinalEstimate(objects=objects, cameras=cams, per_frame=per_frame, stats=self.stats())
+        per_frame = per_frame_estimates(layer, poses, covs, n, correction=correction)
+        return FinalEstimate(objects=objects, cameras=live.smoothed_cameras(), per_frame=per_frame, stats=self.stats())
 
     def _solve(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, loops: list[int]) -> gtsam.Values:
+        """Levenberg-Marquardt from the keyframe pass's estimate; with loop
+        factors and ``offline_gnc``, GNC with TLS where the loops are the only
+        factors it may reject. GNC runs only when a loop factor's cost at the
+        LM solution is above its TLS inlier threshold (chi2, 6 dof, 99 %): with
+        every loop an inlier there, GNC would keep them all and end at that
+        solution."""
         lm = gtsam.LevenbergMarquardtParams()
         lm.setMaxIterations(30)
         lm.setRelativeErrorTol(float(self.cfg.backend.offline_relative_tol))
         err0 = float(graph.error(values))
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
+        result = opt.optimize()
+        self.batch_stats = {"solver": "lm", "iterations": int(opt.iterations()), "error_before": err0,
+                            "error_after": float(graph.error(result))}
         if not (self.cfg.loops.offline_gnc and loops):
-            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, lm)
-            result = opt.optimize()
-            self.batch_stats = {"solver": "lm", "iterations": int(opt.iterations()), "error_before": err0,
-                                "error_after": float(graph.error(result))}
             return result
         p = gtsam.GncLMParams(lm)
         p.setLossType(gtsam.GncLossType.TLS)
         loop_set = set(loops)
         p.setKnownInliers([i for i in range(graph.size()) if i not in loop_set])
-        opt = gtsam.GncLMOptimizer(graph, values, p)
-        result = opt.optimize()
-        w = np.asarray(opt.getWeights())
+        gnc = gtsam.GncLMOptimizer(graph, result, p)
+        barc = np.asarray(gnc.getInlierCostThresholds())
+        cost = np.array([graph.at(i).error(result) for i in loops])
+        self.batch_stats.update(solver="gnc-tls", loops=len(loops), loops_rejected=0)
+        if np.all(cost <= barc[loops]):
+            self.batch_stats["gnc"] = "skipped: every loop factor an inlier at the LM solution"
+            return result
+        result = gnc.optimize()
+        w = np.asarray(gnc.getWeights())
         out = [i for i in loops if w[i] < 0.5]
-        self.batch_stats = {"solver": "gnc-tls", "error_before": err0, "error_after": float(graph.error(result)),
-                            "loops": len(loops), "loops_rejected": len(out)}
+        self.batch_stats.update(gnc="ran", error_after=float(graph.error(result)), loops_rejected=len(out))
         if out:
             log.info("offline GNC: %d of %d loop factors rejected in hindsight", len(out), len(loops))
         return result
 
     def stats(self) -> dict:
-        s = dict(self.live.stats())
-        s["mode"] = self.mode
-        s["live_mode"] = self.live.mode
+        s = offline_stats(self.live, self.mode, self.batch_records, self.batch_stats)
         lc = dict(s.get("loop_closures", {}))
         lc["rejected_offline"] = int(self.batch_stats.get("loops_rejected", 0))
         lc["hindsight_fusions"] = len(self.hindsight)
         lc["hindsight_pairs"] = [[int(a), int(b)] for a, b in self.hindsight]
         s["loop_closures"] = lc
-        s["batch"] = dict(self.batch_stats)
         s["fused_in_hindsight"] = {int(b): int(self.live.closer.seen[b].last) + 1 for _, b in self.hindsight
                                    if b in self.live.closer.seen}
         return s

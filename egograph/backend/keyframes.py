@@ -550,6 +550,14 @@ class KeyframeSlamEstimator:
             if self.isam.valueExists(X):
                 self.kf_est[f] = self.isam.calculateEstimatePose3(X).matrix()
 
+    def set_keyframe_estimates(self, values: gtsam.Values) -> None:
+        """Take the keyframes' poses from ``values`` (a batch solution)."""
+        for f in self.kf_frames:
+            X = self.keys.camera(f)
+            if values.exists(X):
+                self.kf_est[f] = values.atPose3(X).matrix()
+        self._culled_C = None if self._culled else {}
+
     def _rebuild(self) -> None:
         p = gtsam.ISAM2Params()
         p.setRelinearizeThreshold(float(self.cfg.backend.relinearize_threshold))

@@ -279,9 +279,16 @@ class OfflineEstimator:
         return per_frame_estimates(self.live.layer, poses, covs, self.live.cams.n, alias, correction)
 
     def stats(self) -> dict:
-        s = dict(self.live.stats())
-        s["mode"] = self.mode
-        s["live_mode"] = self.live.mode
-        if self.batch_records:
-            s["batch"] = graph_summary(self.batch_records) | self.batch_stats
-        return s
+        return offline_stats(self.live, self.mode, self.batch_records, self.batch_stats)
+
+
+def offline_stats(live, mode: str, batch_records: list[FactorRecord], batch_stats: dict) -> dict:
+    """``stats()`` of an offline estimator: its live pass's, with ``mode``,
+    ``live_mode`` and, once the batch ran, ``batch``: the batch graph's
+    factor / key counts and the solver's figures (``batch_stats``)."""
+    s = dict(live.stats())
+    s["mode"] = mode
+    s["live_mode"] = live.mode
+    if batch_records:
+        s["batch"] = graph_summary(batch_records) | batch_stats
+    return s
