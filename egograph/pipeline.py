@@ -356,6 +356,21 @@ def _rederive(out: Path, final):
     from egograph.output.writer import read_tracks
 
     gone = {int(k): int(v) for k, v in (final.stats or {}).get("fused_in_hindsight", {}).items()}
+    fields: dict[int, dict] = {}  # id(estimate) -> its line fields: a static segment shares one estimate over its frames
+
+    def as_fields(est) -> dict:
+        f = fields.get(id(est))
+        if f is None:
+            T = np.asarray(est.T_world_object)
+            cov = est.position_covariance
+            f = fields[id(est)] = {
+                "center": [float(v) for v in T[:3, 3]],
+                "quat_wxyz": [float(v) for v in matrix_to_quat_wxyz(T[:3, :3])],
+                "extent": [float(v) for v in est.extent],
+                "cov_center": None if cov is None else [[float(v) for v in r] for r in cov],
+            }
+        return f
+
     for line in read_tracks(out):
         i = int(line["frame"])
         per = final.per_frame[i] if i < len(final.per_frame) else {}
@@ -367,10 +382,7 @@ def _rederive(out: Path, final):
             est = per.get(int(obj["id"]))
             if est is None:
                 continue
-            T = np.asarray(est.T_world_object)
-            obj["center"] = [float(v) for v in T[:3, 3]]
-            obj["quat_wxyz"] = [float(v) for v in matrix_to_quat_wxyz(T[:3, :3])]
-            obj["extent"] = [float(v) for v in est.extent]
-            cov = est.position_covariance
-            obj["cov_center"] = None if cov is None else [[float(v) for v in r] for r in cov]
+            f = as_fields(est)
+            obj["center"], obj["quat_wxyz"], obj["extent"] = list(f["center"]), list(f["quat_wxyz"]), list(f["extent"])
+            obj["cov_center"] = None if f["cov_center"] is None else [list(r) for r in f["cov_center"]]
         yield line
