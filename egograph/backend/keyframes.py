@@ -15,9 +15,11 @@ missing = ``ground_truth``):
 
 An explicit ``[backend] trajectory_preset`` always wins.
 
-:class:`KeyframeSlamEstimator`. A keyframe K(i) is taken every
-``keyframe_every`` frames, or after ``keyframe_distance_m`` /
-``keyframe_angle_rad`` of input motion. Keyframes are chained by odometry
+:class:`KeyframeSlamEstimator`. A keyframe K(i) is taken no sooner than
+``keyframe_min_gap`` frames after the last one, then at ``keyframe_every``
+frames, or after ``keyframe_distance_m`` / ``keyframe_angle_rad`` of input
+motion, or when the objects in view changed (``keyframe_min_covisible_fraction``).
+Only keyframes are graph variables. Keyframes are chained by odometry
 ``Between(K(i-1), K(i), X̂_{i-1}^-1 X̂_i)`` with the VIO noise of the frames
 between them, ``sigma(n) = sqrt(2 j^2 + n q^2)`` (white jitter ``j``, random
 walk ``q`` per sqrt(frame)), and get a weak absolute prior (the first one a
@@ -26,7 +28,10 @@ input's relative motion, ``X(t) = K(k) X̂_k^-1 X̂_t``; an observation at frame
 becomes ``Between(K(k), L(j), X̂_k^-1 X̂_t Z)`` with the odometry noise of the
 ``t - k`` frames added to its own. All keyframes stay in iSAM2 (none is
 marginalised), so a loop closure - a Between between an old landmark and its
-re-identified copy - moves every camera of the loop.
+re-identified copy - moves every camera of the loop. Memory is bounded by
+``keyframe_budget``: above it, old keyframes whose objects all have
+``keyframe_cull_observers`` other observing keyframes are culled (their
+odometry composed, their frames riding on their neighbours' correction).
 """
 
 from __future__ import annotations
@@ -176,6 +181,7 @@ class KeyframeSlamEstimator:
         # between its neighbours p, n at fraction s (distance walked), times R (what f had on its own)
         self._culled: list[tuple[int, int, int, float, np.ndarray]] = []
         self._culled_C: dict[int, np.ndarray] | None = {}  # their corrections now (None: to recompute)
+        self._collapsed_to = 0  # the layer's observation frames before this are summed per keyframe
 
     # ----------------------------------------------------------- cameras
     def _kf_key(self, frame: int) -> int:
@@ -504,38 +510,30 @@ class KeyframeSlamEstimator:
         uses the keyframe's correction for its frames; they differ from it by
         the change of the front end's correction within the keyframe
         (``max_correction_step_*`` per frame; none with ``predict_cameras``
-        off). Keeps those lists as long as the keyframes that saw the object."""
-        from array import array
-
-        for key, (frames, weights) in list(self.layer.obs_frames.items()):
-            if len(frames) < 2 or frames[0] >= before:
+        off). Keeps those lists as long as the keyframes that saw the object.
+        Only the entries added since the last call (the lists' tails) are
+        looked at."""
+        since, self._collapsed_to = self._collapsed_to, before
+        for frames, weights in self.layer.obs_frames.values():
+            i = len(frames)
+            while i > 0 and frames[i - 1] >= since:
+                i -= 1
+            old = [(int(f), float(w)) for f, w in zip(frames[i:], weights[i:]) if f < before]
+            if not old or (len(old) == 1 and int(self.kf_of[old[0][0]]) == old[0][0]):
                 continue
-            f = np.frombuffer(frames, dtype=np.int64)
-            w = np.frombuffer(weights, dtype=np.float64)
-            old = f < before
-            g = self.kf_of[f[old]]
-            if len(np.unique(g)) == int(old.sum()) and np.array_equal(g, f[old]):
-                continue  # already one entry per keyframe
-            ug, inv = np.unique(g, return_inverse=True)
-            ws = np.bincount(inv, weights=w[old], minlength=len(ug))
-            nf = np.concatenate([ug, f[~old]])
-            nw = np.concatenate([ws, w[~old]])
-            self.layer.obs_frames[key] = (array("q", nf.tolist()), array("d", nw.tolist()))
-
-    def _retire(self, t: int, keys: set[int]) -> None:
-        """The past of objects at rest (their moving chains, earlier
-        landmarks, ``retire_after`` frames on) leaves iSAM2: every factor on
-        those keys is removed, iSAM2 drops the variables left without factors."""
-        gone = list({id(r): r for k in keys for r in self._by_key.get(k, {}).values()}.values())
-        idx = self._forget(gone)
-        self.layer.drop_keys(keys)
-        if idx:
-            try:
-                self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), idx)
-            except RuntimeError as e:
-                log.error("frame %d: removing %d retired factors failed (%s): rebuilding", t, len(idx), str(e)[:80])
-                self.faults.solver.append((t, str(e)[:80]))
-                self._rebuild()
+            groups: dict[int, float] = {}
+            for f, w in old:
+                g = int(self.kf_of[f])
+                groups[g] = groups.get(g, 0.0) + w
+            new = [(f, w) for f, w in zip(frames[i:], weights[i:]) if f >= before]
+            del frames[i:]
+            del weights[i:]
+            for g in sorted(groups):
+                frames.append(g)
+                weights.append(groups[g])
+            for f, w in new:
+                frames.append(f)
+                weights.append(w)
 
     def take_relabels(self) -> list[tuple[int, int, np.ndarray]]:
         out, self._relabels = self._relabels, []
