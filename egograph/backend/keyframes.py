@@ -44,6 +44,7 @@ import gtsam
 import numpy as np
 
 from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
+from egograph.backend.kfmemory import KeyframeMemory
 from egograph.backend.layer import LayerUpdate, ObjectLayer
 from egograph.backend.online import CameraTrack, _with_pose
 from egograph.config import Config
@@ -129,7 +130,7 @@ def _angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-class KeyframeSlamEstimator:
+class KeyframeSlamEstimator(KeyframeMemory):
     """``online-slam`` on open-loop input: keyframe pose graph + landmarks in
     iSAM2, loop closure by re-identification (see the module docstring).
 
@@ -174,14 +175,8 @@ class KeyframeSlamEstimator:
         self.last_frame: int | None = None
         self.closer = LoopCloser(cfg)
         self._relabels: list[tuple[int, int, np.ndarray]] = []
-        self._by_key: dict[int, dict[int, FactorRecord]] = {}  # key -> {id(record): record} of self.records
         self._kf_seen: set[int] = set()  # tracks observed at the latest keyframe (covisibility)
-        self.budget = 0 if keep_raw else int(L.keyframe_budget)  # offline keeps every keyframe for its batch
-        # culled keyframes, in cull order: (f, p, n, s, R): f's correction is the one interpolated
-        # between its neighbours p, n at fraction s (distance walked), times R (what f had on its own)
-        self._culled: list[tuple[int, int, int, float, np.ndarray]] = []
-        self._culled_C: dict[int, np.ndarray] | None = {}  # their corrections now (None: to recompute)
-        self._collapsed_to = 0  # the layer's observation frames before this are summed per keyframe
+        self.init_memory(0 if keep_raw else int(L.keyframe_budget))  # offline keeps every keyframe for its batch
 
     # ----------------------------------------------------------- cameras
     def _kf_key(self, frame: int) -> int:
@@ -205,63 +200,12 @@ class KeyframeSlamEstimator:
         t = int(frame_index)
         return self._kf_correction(int(self.kf_of[t])) @ self.inputs[t]
 
-    def _kf_correction(self, k: int) -> np.ndarray:
-        """``C_k = K(k) X̂_k^-1`` of keyframe ``k`` (a culled one: interpolated
-        between its neighbours, times what it had on its own when culled)."""
-        if k in self.kf_est:
-            return self.kf_est[k] @ invert_pose(self.inputs[k])
-        if self._culled_C is None:
-            C: dict[int, np.ndarray] = {}
-
-            def get(f: int) -> np.ndarray:
-                return C[f] if f in C else self.kf_est[f] @ invert_pose(self.inputs[f])
-
-            for f, p, n, s, R in reversed(self._culled):  # p, n were culled later than f, or never
-                C[f] = _interp(get(p), get(n), s) @ R
-            self._culled_C = C
-        return self._culled_C[k]
-
     def _cameras(self, frames: np.ndarray) -> np.ndarray:
         frames = np.asarray(frames, dtype=np.intp)
         ks = self.kf_of[frames]
         uk, inv = np.unique(ks, return_inverse=True)
         C = np.stack([self._kf_correction(int(k)) for k in uk]) if len(uk) else np.zeros((0, 4, 4))
         return np.einsum("nij,njk->nik", C[inv], self.inputs.take(frames))
-
-    def smoothed_cameras(self) -> np.ndarray:
-        """Every frame's camera for the final trajectory: the input moved by
-        the correction ``C = K X̂^-1`` interpolated between the keyframe before
-        and the one after, by the distance walked (the drift of open-loop VIO
-        grows with it; by frames where the camera stood still), on SE(3):
-        ``C_k Exp(s Log(C_k^-1 C_n))``. Frames after the last keyframe keep its
-        correction. (Observations and boxes use the keyframe's own
-        correction: that is what their factors say.)"""
-        n = self.inputs.n
-        if not n or not self.kf_frames:
-            return np.zeros((0, 4, 4))
-        kfs = np.unique(self.kf_of[:n])  # every keyframe ever taken, culled ones included
-        C = np.stack([self._kf_correction(int(k)) for k in kfs])
-        frames = np.arange(n)
-        i = np.searchsorted(kfs, self.kf_of[:n], side="left")
-        out = np.einsum("nij,njk->nik", C[i], self.inputs.take(frames))
-        for a in range(len(kfs) - 1):
-            f0, f1 = int(kfs[a]), int(kfs[a + 1])
-            if f1 - f0 < 2:
-                continue
-            xi = gtsam.Pose3.Logmap(gtsam.Pose3(invert_pose(C[a]) @ C[a + 1]))
-            if float(np.abs(xi).max()) < 1e-12:
-                continue
-            ts = np.arange(f0 + 1, f1)
-            for t, st in zip(ts, self._fraction(f0, ts, f1)):
-                out[t] = C[a] @ gtsam.Pose3.Expmap(float(st) * xi).matrix() @ self.inputs[int(t)]
-        return out
-
-    def _fraction(self, f0: int, ts, f1: int) -> np.ndarray:
-        """Where frames ``ts`` lie between ``f0`` and ``f1``: by the distance
-        walked (by frames where the camera stood still)."""
-        ts = np.asarray(ts, dtype=np.intp)
-        d = self.walked[f1] - self.walked[f0]
-        return (self.walked[ts] - self.walked[f0]) / d if d > 1e-9 else (ts - f0) / max(f1 - f0, 1)
 
     def _correction(self, frames: np.ndarray) -> np.ndarray:
         """``C_t = X(t) T_trk,t^-1``: what the graph did to the world the tracker lifted frame t in."""
@@ -322,10 +266,9 @@ class KeyframeSlamEstimator:
             K = self.keys.camera(t)
             if self.kf_frames:
                 p = self.kf_frames[-1]
-                odo = invert_pose(self.inputs[p]) @ T_in
-                T0 = self.kf_est[p] @ odo
-                recs.append(FactorRecord("odometry", (self.keys.camera(p), K), odo,
-                                         vio_sigmas(self.cfg, t - p, self.walked[t] - self.walked[p]), False, t, None))
+                odo = self._odometry(p, t)
+                T0 = self.kf_est[p] @ odo.measurement
+                recs.append(odo)
                 L = self.cfg.loops
                 recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(L.vio_prior_sigma_t, L.vio_prior_sigma_r),
                                          False, t, None))
@@ -404,136 +347,30 @@ class KeyframeSlamEstimator:
         self._refresh_keyframes(all_of_them=True)
         return loop
 
+    def _odometry(self, p: int, t: int) -> FactorRecord:
+        """``Between(K(p), K(t), X̂_p^-1 X̂_t)`` with the VIO noise of the frames and distance between."""
+        return FactorRecord("odometry", (self.keys.camera(p), self.keys.camera(t)),
+                            invert_pose(self.inputs[p]) @ self.inputs[t],
+                            vio_sigmas(self.cfg, t - p, self.walked[t] - self.walked[p]), False, t, None)
+
     def _register(self, recs: list[FactorRecord], res) -> None:
         for r, i in zip(recs, res.getNewFactorsIndices()):
             self._slot[id(r)] = int(i)
 
-    def _keep(self, recs: list[FactorRecord]) -> None:
-        """``recs`` are in iSAM2: hold them, count them, index them by key."""
-        self.records.extend(recs)
-        for r in recs:
-            self.counts[r.kind] = self.counts.get(r.kind, 0) + 1
-            for key in r.keys:
-                self._by_key.setdefault(key, {})[id(r)] = r
-
-    def _forget(self, recs: list[FactorRecord]) -> list[int]:
-        """``recs`` leave: drop them from the records and the index; their iSAM2 slots."""
-        ids = {id(r) for r in recs}
-        self.records = [r for r in self.records if id(r) not in ids]
-        for r in recs:
-            for key in r.keys:
-                d = self._by_key.get(key)
-                if d is not None:
-                    d.pop(id(r), None)
-                    if not d:
-                        del self._by_key[key]
-        return [self._slot.pop(id(r)) for r in recs if id(r) in self._slot]
-
-    # ------------------------------------------------------ bounded memory
-    def _bound(self, t: int) -> None:
-        """At a new keyframe: cull the old keyframes that became redundant and
-        sum the layer's per-frame observation lists per keyframe."""
-        if self.budget and len(self.kf_frames) > self.budget:
-            for f in self._cull_candidates(t):
-                if len(self.kf_frames) <= self.budget:
-                    break
-                if self._redundant(f):
-                    self._cull(t, f)
-        self._collapse_obs_frames(self.kf_frames[-1])
-
-    def _cull_candidates(self, t: int) -> list[int]:
-        """Old keyframes observing what the keyframe just completed observed
-        (a revisit is what makes an old keyframe redundant)."""
-        if len(self.kf_frames) < 2:
-            return []
-        L = self.cfg.loops
-        first, last, age = self.kf_frames[0], self.kf_frames[-2], int(L.keyframe_cull_age_frames)
-        out = set()
-        for r in self._by_key.get(self.keys.camera(self.kf_frames[-2]), {}).values():
-            if r.kind != "object_obs":
-                continue
-            for r2 in self._by_key.get(r.keys[1], {}).values():
-                if r2.kind == "object_obs":
-                    f = self.keys.decode(r2.keys[0])[1]
-                    if first < f < last and t - f >= age and f in self.kf_est:
-                        out.add(int(f))
-        return sorted(out)
-
-    def _redundant(self, f: int) -> bool:
-        """Keyframe ``f`` holds only odometry, its prior and observations, and
-        every object it observes has ``keyframe_cull_observers`` other
-        keyframes observing it (ORB-SLAM's keyframe culling, on objects)."""
-        K = self.keys.camera(f)
-        need = max(int(self.cfg.loops.keyframe_cull_observers), 1)
-        for r in self._by_key.get(K, {}).values():
-            if r.kind in ("odometry", "camera_prior"):
-                continue
-            if r.kind != "object_obs" or r.keys[0] != K:
-                return False
-            others = {r2.keys[0] for r2 in self._by_key.get(r.keys[1], {}).values() if r2.kind == "object_obs"}
-            if len(others - {K}) < need:
-                return False
-        return True
-
-    def _cull(self, t: int, f: int) -> None:
-        """Keyframe ``f`` leaves the graph: its factors are removed, its two
-        odometry factors become one ``Between(K(p), K(n), X̂_p^-1 X̂_n)`` with
-        the VIO noise of the frames between, and its frames hang off ``K(p)``
-        (``X(t) = K(p) X̂_p^-1 X̂_t``, what the composed chain says)."""
-        i = self.kf_frames.index(f)
-        p, n = self.kf_frames[i - 1], self.kf_frames[i + 1]
-        idx = self._forget(list(self._by_key.get(self.keys.camera(f), {}).values()))
-        odo = FactorRecord("odometry", (self.keys.camera(p), self.keys.camera(n)),
-                           invert_pose(self.inputs[p]) @ self.inputs[n],
-                           vio_sigmas(self.cfg, n - p, self.walked[n] - self.walked[p]), False, n, None)
-        s = float(self._fraction(p, [f], n)[0])
-        R = invert_pose(_interp(self._kf_correction(p), self._kf_correction(n), s)) @ self._kf_correction(f)
-        del self.kf_frames[i]
-        self.kf_est.pop(f)
-        self._culled.append((f, p, n, s, R))
-        self._culled_C = None
-        g = gtsam.NonlinearFactorGraph()
-        g.add(to_factor(odo, self.layer.kernel))
-        try:
-            self._register([odo], self.isam.update(g, gtsam.Values(), idx))
-            self._keep([odo])
-        except RuntimeError as e:
-            log.error("frame %d: culling keyframe %d failed (%s): rebuilding", t, f, str(e)[:80])
-            self.faults.solver.append((t, str(e)[:80]))
-            self._keep([odo])
-            self._rebuild()
-
-    def _collapse_obs_frames(self, before: int) -> None:
-        """The layer's per-landmark observation frames ``< before`` summed per
-        keyframe: one entry (the keyframe's frame, the summed weight) per
-        keyframe. The box-centre shift of :meth:`ObjectLayer.shaped` then
-        uses the keyframe's correction for its frames; they differ from it by
-        the change of the front end's correction within the keyframe
-        (``max_correction_step_*`` per frame; none with ``predict_cameras``
-        off). Keeps those lists as long as the keyframes that saw the object.
-        Only the entries added since the last call (the lists' tails) are
-        looked at."""
-        since, self._collapsed_to = self._collapsed_to, before
-        for frames, weights in self.layer.obs_frames.values():
-            i = len(frames)
-            while i > 0 and frames[i - 1] >= since:
-                i -= 1
-            old = [(int(f), float(w)) for f, w in zip(frames[i:], weights[i:]) if f < before]
-            if not old or (len(old) == 1 and int(self.kf_of[old[0][0]]) == old[0][0]):
-                continue
-            groups: dict[int, float] = {}
-            for f, w in old:
-                g = int(self.kf_of[f])
-                groups[g] = groups.get(g, 0.0) + w
-            new = [(f, w) for f, w in zip(frames[i:], weights[i:]) if f >= before]
-            del frames[i:]
-            del weights[i:]
-            for g in sorted(groups):
-                frames.append(g)
-                weights.append(groups[g])
-            for f, w in new:
-                frames.append(f)
-                weights.append(w)
+    def _retire(self, t: int, keys: set[int]) -> None:
+        """The past of objects at rest (their moving chains, earlier
+        landmarks, ``retire_after`` frames on) leaves iSAM2: every factor on
+        those keys is removed, iSAM2 drops the variables left without factors."""
+        gone = list({id(r): r for k in keys for r in self._by_key.get(k, {}).values()}.values())
+        idx = self._forget(gone)
+        self.layer.drop_keys(keys)
+        if idx:
+            try:
+                self.isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), idx)
+            except RuntimeError as e:
+                log.error("frame %d: removing %d retired factors failed (%s): rebuilding", t, len(idx), str(e)[:80])
+                self.faults.solver.append((t, str(e)[:80]))
+                self._rebuild()
 
     def take_relabels(self) -> list[tuple[int, int, np.ndarray]]:
         out, self._relabels = self._relabels, []
@@ -631,12 +468,6 @@ class KeyframeSlamEstimator:
 
     def graph(self) -> gtsam.NonlinearFactorGraph:
         return self.isam.getFactorsUnsafe()
-
-
-def _interp(A: np.ndarray, B: np.ndarray, s: float) -> np.ndarray:
-    """``A Exp(s Log(A^-1 B))``: the pose a fraction ``s`` of the way from ``A`` to ``B``."""
-    xi = gtsam.Pose3.Logmap(gtsam.Pose3(invert_pose(A) @ B))
-    return A @ gtsam.Pose3.Expmap(float(s) * xi).matrix()
 
 
 def _step_towards(C: np.ndarray, target: np.ndarray, max_t: float, max_r: float) -> np.ndarray:
