@@ -23,6 +23,7 @@ the smoothed keyframes with the input's relative motion in between.
 from __future__ import annotations
 
 import logging
+import time
 
 import gtsam
 import numpy as np
@@ -153,6 +154,7 @@ class LoopClosedOfflineEstimator:
         est = live.isam.calculateEstimate()  # the warm start: the keyframe pass's estimate
         for k in keys:
             values.insert(k, est.atPose3(k) if est.exists(k) else gtsam.Pose3(layer.poses[k]))
+        t0 = time.perf_counter()
         try:
             result = self._solve(graph, values, loops)
         except RuntimeError as e:
@@ -162,6 +164,7 @@ class LoopClosedOfflineEstimator:
             live_final = live.finalize()
             live_final.stats = self.stats()
             return live_final
+        self.batch_stats["solve_s"] = round(time.perf_counter() - t0, 3)
         live.set_keyframe_estimates(result)
         poses = {k: result.atPose3(k).matrix() for k in result.keys() if self.keys.track_of(k) is not None}
         layer.set_poses(poses)
@@ -171,6 +174,7 @@ class LoopClosedOfflineEstimator:
         def correction(frames: np.ndarray) -> np.ndarray:
             return C_all[np.asarray(frames, dtype=np.intp)]
 
+        t0 = time.perf_counter()
         marg = None
         if self.cfg.backend.covariances:  # one Marginals of the batch solution, one query per object
             try:
@@ -192,6 +196,7 @@ class LoopClosedOfflineEstimator:
             T, ext, c = layer.shaped(tr.key, poses[tr.key], tr.extent, cov, correction)
             objects[j] = ObjectEstimate(j, T, ext, c, tr.moving)
         live.estimates = dict(objects)
+        self.batch_stats["covariances_s"] = round(time.perf_counter() - t0, 3)  # and the boxes
         per_frame = per_frame_estimates(layer, poses, covs, n, correction=correction)
         return FinalEstimate(objects=objects, cameras=live.smoothed_cameras(), per_frame=per_frame, stats=self.stats())
 
