@@ -215,6 +215,7 @@ class LoopsConfig:
     lone_closure_min_pairs: int = 4  # a closure no other closure agrees with needs this many objects
     reid_min_similarity: float = 0.8  # appearance gate of re-identification (cosine; reid.ReidParams)
     reid_min_extent_ratio: float = 0.6  # extent gate (per sorted axis, smaller / larger)
+    reid_yaw_only: bool = True  # loop-closure corrections: yaw about up_axis + translation (4-DoF: VIO's drift)
     pcm_reference_m: float = 30.0  # PCM's drift between two closures: f d at d = this, as a random walk in distance
     predict_cameras: bool = True  # the front end lifts with the graph's current camera (so revisits match old tracks)
     max_correction_step_m: float = 0.01  # ... changing by at most this per frame (no jump for the motion detector)

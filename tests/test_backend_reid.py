@@ -117,6 +117,24 @@ def test_two_pairs_fit_yaw_about_the_up_axis_one_pair_a_translation():
     assert np.allclose(h1.correction[:3, 3], ROOM[2] - qs[2].position)
 
 
+def test_gravity_aligned_fit_never_tilts():
+    """VIO drifts in yaw and position only: with ``gravity_aligned`` a fit to
+    noisy boxes is a yaw about up plus a translation, where the full Kabsch
+    fit turns the noise into a tilt."""
+    rng = np.random.default_rng(3)
+    Pq = rng.uniform(-2, 2, size=(4, 3))
+    Rt = Rotation.from_rotvec([0, 0, 0.08]).as_matrix()
+    Pl = Pq @ Rt.T + [0.4, -0.3, 0.0] + rng.normal(0, 0.03, size=(4, 3))
+    up = np.array([0.0, 0.0, 1.0])
+    T_full = fit_correction(Pq, Pl, np.ones(4), ReidParams(up_axis=(0, 0, 1)))
+    T_yaw = fit_correction(Pq, Pl, np.ones(4), ReidParams(up_axis=(0, 0, 1), gravity_aligned=True))
+    tilt = lambda T: float(np.linalg.norm(T[:3, :3] @ up - up))  # noqa: E731  (2 sin(tilt / 2))
+    assert tilt(T_full) > 1e-3
+    assert tilt(T_yaw) < 1e-12
+    yaw = Rotation.from_matrix(T_yaw[:3, :3]).as_rotvec()[2]
+    assert yaw == pytest.approx(0.08, abs=0.03)
+
+
 def test_fit_correction_falls_back_on_collinear_points():
     """Three collinear pairs cannot fix the roll about their line: yaw (with up) or translation."""
     Pq = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0]])

@@ -96,6 +96,15 @@ class LoopCloser:
         self._offered: dict[tuple[int, int], object] = {}  # candidates handed to a host, by pair
         self.reid_ms = 0.0
         self.tries = 0
+        from egograph.backend.reid import ReidParams
+        from egograph.sparse.config import resolve_up
+
+        # open-loop VIO drifts in yaw and position only: 4-DoF corrections about the world's up
+        # (the 4-DoF pose graph of VINS-Mono's loop closure), never a tilt fitted to a few noisy boxes
+        self.params = ReidParams(min_similarity=float(self.L.reid_min_similarity),
+                                 min_extent_ratio=float(self.L.reid_min_extent_ratio),
+                                 up_axis=tuple(float(x) for x in resolve_up(self.L.up_axis)),
+                                 gravity_aligned=bool(self.L.reid_yaw_only))
 
     # ---------------------------------------------------------- bookkeeping
     def observe(self, result, t: int) -> None:
@@ -235,8 +244,7 @@ class LoopCloser:
             lms.append(reid.MapLandmark(track_id=j, position=pos[int(i)].copy(),
                                         cov=predicted_cov(T_wc, cov_cam, pos[int(i)], cl) + extra * np.eye(3),
                                         extent=_extent(layer, j), embedding=self.seen[j].embedding))
-        hyps = reid.hypotheses(queries, lms, reid.ReidParams(min_similarity=float(L.reid_min_similarity),
-                                                             min_extent_ratio=float(L.reid_min_extent_ratio)))
+        hyps = reid.hypotheses(queries, lms, self.params)
         clock = int(round(10.0 * walked(t))) if walked is not None else t
         return self._decide(t, hyps, qtrack, T_wc, layer, input_to_graph, clock)
 

@@ -159,6 +159,7 @@ class ReidParams:
     rival_margin: int = 1  # the best must have this many more pairs than a contradicting rival
     lone_needs_appearance: bool = True  # a match without embeddings on both sides is never distinctive
     up_axis: tuple[float, float, float] | None = None  # gravity up in world; None: 2-pair fits are translations
+    gravity_aligned: bool = False  # with up_axis: corrections are yaw about it + translation only (4-DoF, VIO)
     min_spread_m: float = 0.1  # query points' spread needed to fit a rotation (full, or yaw)
     full_rotation_min_pairs: int = 3
     rot_prior_sigma_rad: float = 0.2  # bounds the rotation a few-pair fit cannot see (cov only)
@@ -266,7 +267,8 @@ def fit_correction(Pq: np.ndarray, Pl: np.ndarray, w: np.ndarray, params: ReidPa
     a, b = Pq - cq, Pl - cl
     R = np.eye(3)
     scatter = np.linalg.eigvalsh((a * w[:, None]).T @ a)
-    if len(w) >= params.full_rotation_min_pairs and np.sqrt(max(scatter[1], 0.0)) >= params.min_spread_m:
+    full = not (params.gravity_aligned and params.up_axis is not None)  # VIO: roll and pitch do not drift
+    if full and len(w) >= params.full_rotation_min_pairs and np.sqrt(max(scatter[1], 0.0)) >= params.min_spread_m:
         U, _, Vt = np.linalg.svd((a * w[:, None]).T @ b)  # H = Σ w a bᵀ = U S Vᵀ
         R = Vt.T @ np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
     elif params.up_axis is not None and len(w) >= 2:
