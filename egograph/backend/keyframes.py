@@ -15,9 +15,11 @@ missing = ``ground_truth``):
 
 An explicit ``[backend] trajectory_preset`` always wins.
 
-:class:`KeyframeSlamEstimator`. A keyframe K(i) is taken every
-``keyframe_every`` frames, or after ``keyframe_distance_m`` /
-``keyframe_angle_rad`` of input motion. Keyframes are chained by odometry
+:class:`KeyframeSlamEstimator`. A keyframe K(i) is taken no sooner than
+``keyframe_min_gap`` frames after the last one, then at ``keyframe_every``
+frames, or after ``keyframe_distance_m`` / ``keyframe_angle_rad`` of input
+motion, or when the objects in view changed (``keyframe_min_covisible_fraction``).
+Only keyframes are graph variables. Keyframes are chained by odometry
 ``Between(K(i-1), K(i), X̂_{i-1}^-1 X̂_i)`` with the VIO noise of the frames
 between them, ``sigma(n) = sqrt(2 j^2 + n q^2)`` (white jitter ``j``, random
 walk ``q`` per sqrt(frame)), and get a weak absolute prior (the first one a
@@ -26,7 +28,10 @@ input's relative motion, ``X(t) = K(k) X̂_k^-1 X̂_t``; an observation at frame
 becomes ``Between(K(k), L(j), X̂_k^-1 X̂_t Z)`` with the odometry noise of the
 ``t - k`` frames added to its own. All keyframes stay in iSAM2 (none is
 marginalised), so a loop closure - a Between between an old landmark and its
-re-identified copy - moves every camera of the loop.
+re-identified copy - moves every camera of the loop. Memory is bounded by
+``keyframe_budget``: above it, old keyframes whose objects all have
+``keyframe_cull_observers`` other observing keyframes are culled (their
+odometry composed, their frames riding on their neighbours' correction).
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ import gtsam
 import numpy as np
 
 from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
+from egograph.backend.kfmemory import KeyframeMemory
 from egograph.backend.layer import LayerUpdate, ObjectLayer
 from egograph.backend.online import CameraTrack, _with_pose
 from egograph.config import Config
@@ -70,9 +76,14 @@ def resolve_pose_source(cfg: Config, meta: dict | None = None) -> str:
 
 
 def with_input(cfg: Config, meta: dict | None) -> Config:
-    """A copy of ``cfg`` with ``[loops] pose_source`` resolved from ``meta``."""
+    """A copy of ``cfg`` with ``[loops] pose_source`` and ``up_axis`` resolved from ``meta``."""
+    from egograph.sparse.config import resolve_up
+
     out = copy.deepcopy(cfg)
     out.loops.pose_source = resolve_pose_source(cfg, meta)
+    if out.loops.up_axis == "auto":
+        up = resolve_up("auto", meta)
+        out.loops.up_axis = {(0, 0, 1): "z", (0, 1, 0): "y", (0, -1, 0): "-y", (0, 0, -1): "-z"}[tuple(int(x) for x in up)]
     return out
 
 
@@ -124,7 +135,7 @@ def _angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-class KeyframeSlamEstimator:
+class KeyframeSlamEstimator(KeyframeMemory):
     """``online-slam`` on open-loop input: keyframe pose graph + landmarks in
     iSAM2, loop closure by re-identification (see the module docstring).
 
@@ -142,9 +153,12 @@ class KeyframeSlamEstimator:
     def __init__(self, cfg: Config, keep_raw: bool = False) -> None:
         from egograph.backend.loops import LoopCloser
 
+        from egograph.sparse.config import resolve_up
+
         self.cfg = cfg
         self.keys = OBJECT_KEYS
         L = cfg.loops
+        self.up = resolve_up(L.up_axis)  # "auto" here (no meta.json): +z
         bcfg = copy.deepcopy(cfg.backend)
         bcfg.slam_obs_every = max(int(L.keyframe_every), 1)  # about one factor per landmark per keyframe
         self.layer = ObjectLayer(bcfg, object_symbol="l", motion_symbol="o", camera_key=self._kf_key,
@@ -169,6 +183,8 @@ class KeyframeSlamEstimator:
         self.last_frame: int | None = None
         self.closer = LoopCloser(cfg)
         self._relabels: list[tuple[int, int, np.ndarray]] = []
+        self._kf_seen: set[int] = set()  # tracks observed at the latest keyframe (covisibility)
+        self.init_memory(0 if keep_raw else int(L.keyframe_budget))  # offline keeps every keyframe for its batch
 
     # ----------------------------------------------------------- cameras
     def _kf_key(self, frame: int) -> int:
@@ -190,14 +206,13 @@ class KeyframeSlamEstimator:
 
     def camera_pose(self, frame_index: int) -> np.ndarray:
         t = int(frame_index)
-        k = int(self.kf_of[t])
-        return self.kf_est[k] @ invert_pose(self.inputs[k]) @ self.inputs[t]
+        return self._kf_correction(int(self.kf_of[t])) @ self.inputs[t]
 
     def _cameras(self, frames: np.ndarray) -> np.ndarray:
         frames = np.asarray(frames, dtype=np.intp)
         ks = self.kf_of[frames]
         uk, inv = np.unique(ks, return_inverse=True)
-        C = np.stack([self.kf_est[int(k)] @ invert_pose(self.inputs[int(k)]) for k in uk]) if len(uk) else np.zeros((0, 4, 4))
+        C = np.stack([self._kf_correction(int(k)) for k in uk]) if len(uk) else np.zeros((0, 4, 4))
         return np.einsum("nij,njk->nik", C[inv], self.inputs.take(frames))
 
     def _correction(self, frames: np.ndarray) -> np.ndarray:
@@ -205,14 +220,26 @@ class KeyframeSlamEstimator:
         frames = np.asarray(frames, dtype=np.intp)
         return np.einsum("nij,njk->nik", self._cameras(frames), invert_pose(self.trk.take(frames)))
 
-    def _is_keyframe(self, t: int, T: np.ndarray) -> bool:
+    def _is_keyframe(self, t: int, T: np.ndarray, seen: set[int]) -> bool:
+        """A keyframe at frame ``t`` (input pose ``T``, tracks ``seen``)?
+        Never within ``keyframe_min_gap`` frames of the last one; then at
+        ``keyframe_every`` frames, or after ``keyframe_distance_m`` /
+        ``keyframe_angle_rad`` of input motion, or when fewer than
+        ``keyframe_min_covisible_fraction`` of the objects seen now were seen
+        at the last keyframe (the view changed)."""
         if not self.kf_frames:
             return True
         L = self.cfg.loops
         k = self.kf_frames[-1]
+        gap = t - k
+        if gap < max(int(L.keyframe_min_gap), 1):
+            return False
+        if gap >= max(int(L.keyframe_every), 1):
+            return True
         D = invert_pose(self.inputs[k]) @ T
-        return (t - k >= max(int(L.keyframe_every), 1) or float(np.linalg.norm(D[:3, 3])) >= L.keyframe_distance_m
-                or _angle(D[:3, :3]) >= L.keyframe_angle_rad)
+        if float(np.linalg.norm(D[:3, 3])) >= L.keyframe_distance_m or _angle(D[:3, :3]) >= L.keyframe_angle_rad:
+            return True
+        return bool(seen) and len(seen & self._kf_seen) < L.keyframe_min_covisible_fraction * len(seen)
 
     # ------------------------------------------------------------ frames
     def update(self, result: FrameResult) -> dict[int, ObjectEstimate]:
@@ -240,17 +267,19 @@ class KeyframeSlamEstimator:
         recs: list[FactorRecord] = []
         new_keys: list[int] = []
         initial: dict[int, np.ndarray] = {}
-        if self._is_keyframe(t, T_in):
+        seen_now = {int(o.track_id) for o in result.observations}
+        new_kf = self._is_keyframe(t, T_in, seen_now)
+        if new_kf:
+            self._kf_seen = seen_now
             K = self.keys.camera(t)
             if self.kf_frames:
                 p = self.kf_frames[-1]
-                odo = invert_pose(self.inputs[p]) @ T_in
-                T0 = self.kf_est[p] @ odo
-                recs.append(FactorRecord("odometry", (self.keys.camera(p), K), odo,
-                                         vio_sigmas(self.cfg, t - p, self.walked[t] - self.walked[p]), False, t, None))
-                L = self.cfg.loops
-                recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(L.vio_prior_sigma_t, L.vio_prior_sigma_r),
-                                         False, t, None))
+                odo = self._odometry(p, t)
+                T0 = self.kf_est[p] @ odo.measurement
+                recs.append(odo)
+                if self.cfg.loops.vio_tilt_sigma_rad > 0:  # VIO observes roll and pitch, nothing else absolute
+                    recs.append(FactorRecord("gravity", (K,), T_in, np.array([self.cfg.loops.vio_tilt_sigma_rad]),
+                                             False, t, None, direction=self.up))
             else:
                 T0 = T_in
                 recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(1e-3, 1e-3), False, t, None))
@@ -291,14 +320,14 @@ class KeyframeSlamEstimator:
 
         accepted, dropped = guarded_update(t, recs, new_keys, initial.__getitem__, apply, self._rebuild,
                                            self.layer.kernel, self.faults, self.keys.track_of)
-        self.records.extend(accepted)
-        for r in accepted:
-            self.counts[r.kind] = self.counts.get(r.kind, 0) + 1
+        self._keep(accepted)
         for j in dropped:
             if j is not None:
                 self.layer.rollback(j, lambda key: bool(self.isam.valueExists(key)))
         self._refresh_keyframes(all_of_them=t == k)
         self.last_frame = t
+        if new_kf and self.layer.bounded:
+            self._bound(t)
         loop = self._close_loops(t, k)
         self._relabels.extend(loop)
         touched = set(up.touched_keys)
@@ -322,11 +351,15 @@ class KeyframeSlamEstimator:
 
         accepted, _ = guarded_update(t, lup.records, [], lambda key: self.layer.poses[key], apply, self._rebuild,
                                      self.layer.kernel, self.faults, self.keys.track_of)
-        self.records.extend(accepted)
-        for r in accepted:
-            self.counts[r.kind] = self.counts.get(r.kind, 0) + 1
+        self._keep(accepted)
         self._refresh_keyframes(all_of_them=True)
         return loop
+
+    def _odometry(self, p: int, t: int) -> FactorRecord:
+        """``Between(K(p), K(t), X̂_p^-1 X̂_t)`` with the VIO noise of the frames and distance between."""
+        return FactorRecord("odometry", (self.keys.camera(p), self.keys.camera(t)),
+                            invert_pose(self.inputs[p]) @ self.inputs[t],
+                            vio_sigmas(self.cfg, t - p, self.walked[t] - self.walked[p]), False, t, None)
 
     def _register(self, recs: list[FactorRecord], res) -> None:
         for r, i in zip(recs, res.getNewFactorsIndices()):
@@ -336,10 +369,8 @@ class KeyframeSlamEstimator:
         """The past of objects at rest (their moving chains, earlier
         landmarks, ``retire_after`` frames on) leaves iSAM2: every factor on
         those keys is removed, iSAM2 drops the variables left without factors."""
-        gone = [r for r in self.records if any(k in keys for k in r.keys)]
-        idx = [self._slot.pop(id(r)) for r in gone if id(r) in self._slot]
-        ids = {id(r) for r in gone}
-        self.records = [r for r in self.records if id(r) not in ids]
+        gone = list({id(r): r for k in keys for r in self._by_key.get(k, {}).values()}.values())
+        idx = self._forget(gone)
         self.layer.drop_keys(keys)
         if idx:
             try:
@@ -355,10 +386,20 @@ class KeyframeSlamEstimator:
 
     def _refresh_keyframes(self, all_of_them: bool) -> None:
         frames = self.kf_frames if all_of_them else self.kf_frames[-3:]
+        if all_of_them and self._culled:
+            self._culled_C = None
         for f in frames:
             X = self.keys.camera(f)
             if self.isam.valueExists(X):
                 self.kf_est[f] = self.isam.calculateEstimatePose3(X).matrix()
+
+    def set_keyframe_estimates(self, values: gtsam.Values) -> None:
+        """Take the keyframes' poses from ``values`` (a batch solution)."""
+        for f in self.kf_frames:
+            X = self.keys.camera(f)
+            if values.exists(X):
+                self.kf_est[f] = values.atPose3(X).matrix()
+        self._culled_C = None if self._culled else {}
 
     def _rebuild(self) -> None:
         p = gtsam.ISAM2Params()
@@ -413,9 +454,7 @@ class KeyframeSlamEstimator:
             objects[j] = ObjectEstimate(j, B, ext, cov_b, tr.moving)
         self.layer.set_poses(poses)
         self.estimates = dict(objects)
-        n = self.inputs.n
-        cams = self._cameras(np.arange(n)) if n else np.zeros((0, 4, 4))
-        return FinalEstimate(objects=objects, cameras=cams, per_frame=None, stats=self.stats())
+        return FinalEstimate(objects=objects, cameras=self.smoothed_cameras(), per_frame=None, stats=self.stats())
 
     def stats(self) -> dict:
         s = graph_summary(self.records)
@@ -423,6 +462,7 @@ class KeyframeSlamEstimator:
             mode=self.mode,
             pose_source=resolve_pose_source(self.cfg),
             keyframes=len(self.kf_frames),
+            keyframes_culled=len(self._culled),
             observations=self.layer.n_observations,
             dropped_observations=len(self.layer.dropped),
             solver_faults=len(self.faults.solver),
