@@ -132,6 +132,14 @@ class TrackerConfig:
     merge_coseen_max_share: float = 0.5  # ... and they were seen together in at most this share of the less-seen one's frames,
     merge_coseen_absent_frames: int = 10  # ... or the less-seen one is missing from the other's last this many frames (0: off)
     merge_coseen_fragment_max_seen: int = 5  # ... and was itself seen in at most this many frames (a fragment track)
+    # fusion by pose consistency (issue 15, merging.fuse_young_tracks, docs/tracking.md)
+    fusion_mahalanobis: bool = True  # a young track consistent with an older one's pose within their covariances is fused
+    fusion_young_max_seen: int = 10  # young: seen in at most this many frames
+    fusion_chi2_prob: float = 0.99  # d^T (S_a + S_b)^-1 d <= the chi-square (3 dof) quantile of this probability ...
+    fusion_min_checks: int = 2  # ... in this many consecutive frames of the young track ...
+    fusion_extent_ratio: float = 1.5  # ... sorted sides within this factor of each other ...
+    fusion_min_similarity: float = 0.7  # ... and embeddings' cosine similarity at least this
+    fusion_sigma_floor_m: float = 0.01  # floor on a track's centre sigma from its observations' sigma_t (their bias does not average out)
     # OSNOM-style Lift-Match-Keep baseline (pipeline.tracker = "osnom"): one 3D point per object
     osnom_lambda_dist: float = 1.0  # cost per metre between the object's point and the detection's
     osnom_lambda_feat: float = 0.5  # cost weight of (1 - cosine similarity)

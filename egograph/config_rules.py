@@ -92,6 +92,7 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("sparse.propagator", Rule(choices=("lk", "sam2"))),
     ("sparse.chamfer_on", Rule(choices=("corners", "points"))),
     ("tracker.split_merged", Rule(choices=("split", "drop", "off"))),  # masks over two tracks (fragments.py)
+    ("sparse.split_merged", Rule(choices=("drop", "off"))),  # the sparse tracker's (a part has no lifted box)
     ("loops.pose_source", Rule(choices=("auto", "ground_truth", "closed_loop", "open_loop"))),  # backend/keyframes.py
     ("loops.closure", Rule(choices=("auto", "on", "off"))),
     ("loops.closed_loop_preset", Rule(choices=("aria_mps", "tum", "kitti", "vo", "vio"))),  # factors/noise.py
@@ -123,6 +124,11 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("tracker.fragment_min_similarity", Rule(ge=-1)),  # a cosine similarity (> 1: never)
     ("tracker.merge_coseen_min_similarity", Rule(ge=-1)),  # a cosine similarity (> 1: never)
     ("tracker.merge_coseen_max_share", UNIT),
+    ("tracker.fusion_chi2_prob", Rule(gt=0, lt=1)),  # a probability (its chi-square quantile, 3 dof)
+    ("tracker.fusion_young_max_seen", AT_LEAST_1),
+    ("tracker.fusion_min_checks", AT_LEAST_1),
+    ("tracker.fusion_extent_ratio", Rule(ge=1)),  # a ratio of side lengths
+    ("tracker.fusion_min_similarity", Rule(ge=-1)),  # a cosine similarity (> 1: never)
     ("backend.robust_k", POSITIVE),
     ("backend.lag_frames", AT_LEAST_1),
     ("backend.online_prior_window", AT_LEAST_1),
@@ -139,6 +145,7 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("sparse.amodal_confidence_scale", UNIT),
     ("sparse.merge_iou", UNIT),
     ("sparse.merge_similarity", Rule(ge=-1, le=1)),  # a cosine similarity
+    ("sparse.merge_containment", POSITIVE),  # a share of a box's volume (> 1: off)
     ("*.*sigma*", POSITIVE),  # noise models need sigma > 0
     ("*.*voxel_size_m", POSITIVE),
     ("*.*_fraction", UNIT),

@@ -144,3 +144,78 @@ def test_second_part_of_an_anchored_identity_starts_no_track():
     part.pixel_count = 40
     tr3.step(_frame(1), [part, _det([0.05, 0, 0], mask_id=2, moving=True, anchor=5)])
     assert len(tr3.tracks) == 2 and tr3.num_dropped == 0 and tr3.num_hard == 1
+
+
+# ---------------------------------------------------------------- per-frame segmenters (issue 15)
+def _grid(c, e, step=0.02):
+    """Points on a ``step`` grid filling the axis-aligned box (c, e)."""
+    c, e = np.asarray(c, float), np.asarray(e, float)
+    axes = [np.arange(-h + step / 2, h, step) for h in e / 2]
+    return c + np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+
+
+def _gdet(c, e, mask_id, emb, points=None):
+    box = _yawed(c, e, 0.0)
+    P = _grid(c, e) if points is None else points
+    return SparseDetection(mask_id=mask_id, pixel_count=10 * len(P), bbox_2d=(10, 10, 20, 20), points=P, box=box,
+                           embedding=emb, confidence=1.0)
+
+
+E1 = np.array([1.0, 0.0])
+E2 = np.array([0.0, 1.0])
+BIG = ([0.0, 0.0, 0.0], [0.4, 0.2, 0.3])
+
+
+def test_sparse_fragment_updates_its_track():
+    """A split mask: the whole object's detection and a fragment (its points on the
+    track's, inside its box) in one frame. The fragment updates the track; its box
+    (a part's) is not fused. Without the rule it starts a track that can never merge
+    back (co-observed, seen together every time)."""
+    for absorb, n_tracks in ((True, 1), (False, 2)):
+        tr = _tracker(fragment_absorb=absorb)
+        for i in range(3):
+            tr.step(_frame(i), [_gdet(*BIG, mask_id=1, emb=E1)])
+        whole = _grid(*BIG)
+        part = whole[whole[:, 0] > 0.1]
+        tr.step(_frame(3), [_gdet(*BIG, mask_id=2, emb=E1), _gdet([0.15, 0, 0], [0.1, 0.2, 0.3], 3, E1, part)])
+        assert len(tr.tracks) == n_tracks
+        if absorb:
+            (t,) = tr.tracks.values()
+            assert t.mask_id_counts[3] > 0 and np.allclose(t.box.extent, BIG[1])  # the whole's box, not the part's
+
+
+def test_sparse_mask_over_two_tracks_is_dropped():
+    """Two objects seen side by side (distinct); then one mask covers both: it is
+    dropped for the frame (no track absorbs the pair, none starts); with the rule
+    off it goes into a track."""
+    A, B = ([0.0, 0.0, 0.0], [0.3, 0.2, 0.3]), ([0.5, 0.0, 0.0], [0.3, 0.2, 0.3])
+    both = ([0.25, 0.0, 0.0], [0.8, 0.2, 0.3])
+    for mode, absorbed in (("drop", False), ("off", True)):
+        tr = _tracker(split_merged=mode)
+        for i in range(3):
+            tr.step(_frame(i), [_gdet(*A, mask_id=1, emb=E1), _gdet(*B, mask_id=2, emb=E2)])
+        P = np.concatenate([_grid(*A), _grid(*B)])
+        r = tr.step(_frame(3), [_gdet(*both, mask_id=9, emb=E1, points=P)])
+        assert any(9 in t.mask_id_counts for t in tr.tracks.values()) == absorbed
+        if not absorbed:
+            assert len(tr.tracks) == 2 and r.observations == []
+
+
+def test_merge_duplicates_by_containment_and_split_fragments():
+    """A small box inside a big one (IoU 0.05 < merge_iou) merges by containment;
+    co-observed tracks only through the split-mask rule (``coseen``)."""
+    tr = _tracker()
+    tr.step(_frame(0), [_gdet(*BIG, mask_id=1, emb=E1)])
+    tr.step(_frame(1), [_gdet([5, 0, 0], [0.1, 0.1, 0.1], mask_id=2, emb=E1)])
+    a, b = sorted(tr.tracks)
+    tr.tracks[b].fused = _yawed([0.1, 0, 0], [0.1, 0.1, 0.1], 0.0)
+    tr.tracks[b]._set_points(tr.tracks[b].points, 1)
+    assert merge_duplicates(dict(tr.tracks), {b}, 0.25, 0.6, 2) == []
+    assert [(m.kept_id, m.removed_id) for m in merge_duplicates(dict(tr.tracks), {b}, 0.25, 0.6, 2,
+                                                                containment_threshold=0.7)] == [(a, b)]
+    tr.tracks[b].seen_frames.add(0)  # now co-observed: containment alone is not enough
+    assert merge_duplicates(dict(tr.tracks), {b}, 0.25, 0.6, 2, containment_threshold=0.7) == []
+    got = []
+    merges = merge_duplicates(dict(tr.tracks), {b}, 0.25, 0.6, 2, containment_threshold=0.7,
+                              coseen=lambda x, y, c: got.append(c) or c > 0.99)
+    assert [(m.kept_id, m.removed_id) for m in merges] == [(a, b)] and np.isclose(got[0], 1.0)

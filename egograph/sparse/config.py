@@ -82,6 +82,11 @@ class SparseConfig:
     max_fused_weight: float = 30.0  # cap on the summed confidence of a static track (keeps it adaptive)
     merge_iou: float = 0.25  # duplicates: 3D box IoU above this ...
     merge_similarity: float = 0.6  # ... and appearance cosine similarity above this
+    # --- per-frame segmenters (issue 15; egograph/tracking/fragments.py, docs/sparse.md)
+    split_merged: str = "drop"  # a mask over two distinct tracks: "drop" for the frame | "off" (no "split": a part has no lifted box)
+    fragment_absorb: bool = True  # an unmatched fragment of a track (points in its box and on its points, alike) updates it
+    merge_containment: float = 0.7  # duplicates also merge when the smaller box lies this much in the larger (and alike); > 1: off
+    merge_coseen: bool = True  # co-observed tracks merge when tracker.merge_coseen_* hold (split-mask duplicates), box containment
 
 
 def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:
@@ -101,6 +106,7 @@ _CHOICES = {
     "hand_source": ("masks", "mps"),
     "propagator": ("lk", "sam2"),
     "chamfer_on": ("corners", "points"),
+    "split_merged": ("drop", "off"),
 }
 
 

@@ -13,13 +13,22 @@ On top of the dense tracker (:class:`~egograph.tracking.tracker.Tracker`):
   detections' boxes (centre, extent, yaw about gravity); a dynamic track takes
   the current prediction. In the graph modes the same confidences weight the
   factors (``Observation.weight``);
-- **duplicate merging** by 3D box IoU and appearance similarity
-  (:func:`merge_duplicates`), never between tracks bound to distinct active
-  dynamic-mask anchors, nor between tracks seen as separate detections of one
-  frame.
+- **duplicate merging** by 3D box IoU (or containment of the smaller box in
+  the larger) and appearance similarity (:func:`merge_duplicates`), never
+  between tracks bound to distinct active dynamic-mask anchors, nor between
+  tracks seen as separate detections of one frame unless they are the two
+  fragments of a split mask (``tracker.merge_coseen_*``, on box containment);
+- **per-frame segmenters** (issue 15, :mod:`egograph.tracking.fragments`): an
+  unmatched fragment of a track updates it (``sparse.fragment_absorb``: its
+  points in the track's box and on its points, its appearance alike; the
+  track's box is fused from the main detection's lifted box, the fragment
+  adds points and its sighting), and a mask whose points fall into two
+  distinct tracks' boxes is dropped for the frame (``sparse.split_merged``).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -32,7 +41,7 @@ from egograph.sparse.lifting import up_basis
 from egograph.tracking.association import AssociationResult, ObjectSet, cosine_similarity
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.iou import iou_3d_batch
-from egograph.tracking.merging import co_observed
+from egograph.tracking.merging import co_observed, split_duplicate
 from egograph.tracking.track import Track
 from egograph.tracking.voxels import bounded_downsample
 from egograph.tracking.tracker import Tracker
@@ -130,6 +139,13 @@ class SparseTrack(Track):
         super().absorb_track(other, merge)
 
 
+def box_containment(iou: np.ndarray, vol_a: np.ndarray, vol_b: np.ndarray) -> np.ndarray:
+    """``|A n B| / min(|A|, |B|)`` of boxes from their IoU and volumes:
+    ``|A n B| = IoU (|A| + |B|) / (1 + IoU)``."""
+    inter = iou * (vol_a + vol_b) / (1.0 + iou)
+    return inter / np.maximum(np.minimum(vol_a, vol_b), 1e-12)
+
+
 def merge_duplicates(
     tracks: dict[int, Track],
     dirty: set[int],
@@ -137,13 +153,19 @@ def merge_duplicates(
     similarity_threshold: float,
     frame_index: int,
     protected=None,
+    containment_threshold: float = float("inf"),
+    coseen=None,
 ) -> list[Merge]:
     """Merge duplicate tracks around the ``dirty`` ones, in place: pairs whose 3D
-    box IoU exceeds ``iou_threshold`` and whose appearance cosine similarity
-    exceeds ``similarity_threshold`` (when both have embeddings), that were
-    never separate detections of one frame and that ``protected(a, b)`` does
-    not shield. Best IoU first; a track takes part in one merge per call; the
-    older track (smaller id) is kept."""
+    box IoU exceeds ``iou_threshold`` or whose smaller box lies in the larger
+    for at least ``containment_threshold`` of its volume (:func:`box_containment`),
+    whose appearance cosine similarity exceeds ``similarity_threshold`` (when
+    both have embeddings), that were never separate detections of one frame
+    and that ``protected(a, b)`` does not shield. A co-observed pair merges
+    only when ``coseen(a, b, containment)`` says it is one object (the two
+    fragments of a split mask, :func:`~egograph.tracking.merging.split_duplicate`).
+    Best IoU first; a track takes part in one merge per call; the older track
+    (smaller id) is kept."""
     dirty = {i for i in dirty if i in tracks}
     if not dirty or len(tracks) < 2:
         return []
@@ -165,20 +187,28 @@ def merge_duplicates(
         return []
     P = np.array(sorted(pairs), dtype=np.intp)
     iou = iou_3d_batch(C[P[:, 0]], Rr[P[:, 0]], E[P[:, 0]], C[P[:, 1]], Rr[P[:, 1]], E[P[:, 1]])
+    vol = np.prod(E, axis=1)
+    contain = box_containment(iou, vol[P[:, 0]], vol[P[:, 1]])
     merges: list[Merge] = []
     used: set[int] = set()
     for q in np.argsort(-iou, kind="stable"):
-        if iou[q] <= iou_threshold:
+        if iou[q] <= 0.0:
             break
         ia, ib = ids[P[q, 0]], ids[P[q, 1]]
         if ia in used or ib in used:
             continue
         a, b = tracks[ia], tracks[ib]
-        if a.embedding is not None and b.embedding is not None:
-            if float(cosine_similarity(a.embedding[None], b.embedding[None]).ravel()[0]) <= similarity_threshold:
-                continue
-        if co_observed(a, b) or (protected is not None and protected(ia, ib)):
+        if protected is not None and protected(ia, ib):
             continue
+        if co_observed(a, b):
+            if coseen is None or not coseen(a, b, float(contain[q])):
+                continue
+        else:
+            if iou[q] <= iou_threshold and contain[q] < containment_threshold:
+                continue
+            if a.embedding is not None and b.embedding is not None:
+                if float(cosine_similarity(a.embedding[None], b.embedding[None]).ravel()[0]) <= similarity_threshold:
+                    continue
         m = Merge(kept_id=ia, removed_id=ib, frame_index=int(frame_index), overlap=float(iou[q]))
         a.absorb_track(b, m)
         del tracks[ib]
@@ -298,7 +328,41 @@ class SparseTracker(Tracker):
 
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
         return merge_duplicates(self.tracks, dirty, self.sc.merge_iou, self.sc.merge_similarity, frame_index,
-                                self.protected if self.sc.anchoring else None)
+                                self.protected if self.sc.anchoring else None,
+                                containment_threshold=self.sc.merge_containment,
+                                coseen=self._split_duplicate if self.sc.merge_coseen else None)
+
+    def _split_duplicate(self, a: Track, b: Track, containment: float) -> bool:
+        """Co-observed tracks that are one object (``tracker.merge_coseen_*``, with the
+        boxes' containment in place of the voxels')."""
+        tc = self.cfg.tracker
+        return split_duplicate(a, b, containment, tc.merge_coseen_containment, tc.merge_coseen_min_similarity,
+                               tc.merge_coseen_max_share, tc.merge_coseen_absent_frames or None,
+                               tc.merge_coseen_fragment_max_seen)
+
+    @property
+    def _depth_noise_k(self) -> float | None:
+        """None: sparse SLAM points have no depth-camera noise (the noise model's median-depth term)."""
+        return None
+
+    # ------------------------------------------------- per-frame segmenters (fragments.py)
+    @property
+    def _segmenter_rules(self) -> bool:
+        return True
+
+    @property
+    def _split_mode(self) -> str:
+        return self.sc.split_merged
+
+    @property
+    def _fragment_rules(self) -> bool:
+        return bool(self.sc.fragment_absorb)
+
+    def _combine(self, main: Detection, extra: Detection) -> Detection:
+        """A detection and a fragment of its object: the main detection's lifted box
+        (a fragment's box is a part's), the points united, moving when either is."""
+        P = np.concatenate([np.asarray(main.points), np.asarray(extra.points)])
+        return replace(main, points=P, moving=bool(main.moving or extra.moving))
 
     def step(self, frame, detections):
         self._frame = int(frame.index)

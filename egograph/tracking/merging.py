@@ -209,3 +209,107 @@ def duplicate_count(track_mask_counts: Mapping[int, Mapping[int, int]]) -> int:
             m = max(sorted(counts), key=lambda k: counts[k])
             dominant[m] = dominant.get(m, 0) + 1
     return sum(1 for n in dominant.values() if n >= 2)
+
+
+def mahalanobis_sq(d: np.ndarray, cov: np.ndarray) -> float:
+    """``d^T cov^-1 d`` (``inf`` for a singular ``cov``)."""
+    try:
+        return float(d @ np.linalg.solve(cov, d))
+    except np.linalg.LinAlgError:
+        return float("inf")
+
+
+def extent_agreement(a: np.ndarray, b: np.ndarray) -> float:
+    """The largest ratio between matching sorted sides of two boxes (1 for equal
+    extents; the side order makes it independent of the boxes' axis order)."""
+    ea = np.sort(np.abs(np.asarray(a, dtype=np.float64)))
+    eb = np.sort(np.abs(np.asarray(b, dtype=np.float64)))
+    ea, eb = np.maximum(ea, 1e-6), np.maximum(eb, 1e-6)
+    return float(np.max(np.maximum(ea / eb, eb / ea)))
+
+
+def fuse_young_tracks(
+    tracks: dict[int, Track],
+    dirty: set[int],
+    frame_index: int,
+    covariance,
+    young_max_seen: int,
+    chi2_threshold: float,
+    extent_ratio: float,
+    min_similarity: float,
+    still,
+    streak: dict[tuple[int, int], int] | None = None,
+    min_checks: int = 1,
+) -> list[Merge]:
+    """Fusion by pose consistency (issue 15; beside Eq. 6's voxel overlap), in
+    place: a young track ``y`` (seen in at most ``young_max_seen`` frames, in
+    ``dirty``) is fused into an older track ``l`` (smaller id) when, with
+    ``d = c_y - c_l`` the box centres and ``Σ`` their 3x3 centre covariances
+    (``covariance(track)``: the graph's marginal or the observation noise
+    model's),
+
+        d^T (Σ_y + Σ_l)^-1 d <= chi2_threshold  (a chi-square quantile, 3 dof),
+
+    their sorted sides agree within a factor ``extent_ratio``
+    (:func:`extent_agreement`), their appearance cosine similarity is at least
+    ``min_similarity`` (both need an embedding), both are ``still(track)``
+    (not moving), and they were never seen in one frame (:func:`co_observed`).
+    With ``streak`` (a dict kept between calls) the pair must pass in
+    ``min_checks`` consecutive checks of ``y``. The best landmark: the smallest
+    ``d^T (Σ_y + Σ_l)^-1 d``. A track takes part in one fusion per call; the
+    older track is kept. Returns the merges (``overlap``: 0, not a voxel ratio)."""
+    young = sorted(i for i in dirty if i in tracks and len(tracks[i].seen_frames) <= young_max_seen)
+    if not young or len(tracks) < 2:
+        return []
+    ids = sorted(tracks)
+    cent = np.array([tracks[i].box.center for i in ids])
+    tree = cKDTree(cent)
+    covs = {i: np.asarray(covariance(tracks[i]), dtype=np.float64) for i in ids}
+    lam_max = max(float(np.linalg.eigvalsh(c)[-1]) for c in covs.values())
+    merges: list[Merge] = []
+    used: set[int] = set()
+    seen_pairs: set[tuple[int, int]] = set()
+    for y in young:
+        if y in used or y not in tracks:
+            continue
+        ty = tracks[y]
+        if not still(ty) or ty.embedding is None:
+            continue
+        cy = np.asarray(ty.box.center, dtype=np.float64)
+        r = float(np.sqrt(chi2_threshold * (float(np.linalg.eigvalsh(covs[y])[-1]) + lam_max)))
+        best: tuple[float, int] | None = None
+        for k in tree.query_ball_point(cy, r=r):
+            l = ids[k]
+            if l >= y or l in used or l not in tracks:
+                continue
+            tl = tracks[l]
+            if tl.embedding is None or not still(tl) or co_observed(ty, tl):
+                continue
+            m2 = mahalanobis_sq(cy - np.asarray(tl.box.center, dtype=np.float64), covs[y] + covs[l])
+            if m2 > chi2_threshold or extent_agreement(ty.box.extent, tl.box.extent) > extent_ratio:
+                continue
+            s = embedding_similarity(ty, tl)
+            if s is None or s < min_similarity:
+                continue
+            if streak is not None:
+                streak[(y, l)] = streak.get((y, l), 0) + 1
+                seen_pairs.add((y, l))
+                if streak[(y, l)] < min_checks:
+                    continue
+            if best is None or (m2, l) < best:
+                best = (m2, l)
+        if best is None:
+            continue
+        l = best[1]
+        m = Merge(kept_id=l, removed_id=y, frame_index=int(frame_index), overlap=0.0)
+        tracks[l].absorb_track(tracks[y], m)
+        del tracks[y]
+        used.update((l, y))
+        merges.append(m)
+    if streak is not None:  # a pair that failed this check of its young track starts over
+        checked = set(young)
+        stale = [k for k in streak if (k[0] in checked and k not in seen_pairs) or k[0] not in tracks
+                 or k[1] not in tracks or len(tracks[k[0]].seen_frames) > young_max_seen]
+        for key in stale:
+            del streak[key]
+    return merges

@@ -36,7 +36,7 @@ from egograph.observations import (
 from egograph.tracking.association import AssociationResult, ObjectSet, associate, candidate_pairs
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.fragments import combine, fragment_hosts, split_merged_detections
-from egograph.tracking.merging import co_observed, merge_tracks
+from egograph.tracking.merging import co_observed, fuse_young_tracks, merge_tracks
 from egograph.tracking.track import Track
 from egograph.tracking.voxels import max_coordinate
 from egograph.types import Frame, OrientedBox
@@ -60,11 +60,15 @@ def fallback_observation_noise(num_points: int, extent: np.ndarray, depth: float
     return st, sr
 
 
-def observation_noise(num_points: int, extent: np.ndarray, depth: float) -> tuple[float, float]:
-    """The 1-sigma noise of one box observation (the front end's model, else
+def observation_noise(
+    num_points: int, extent: np.ndarray, depth: float, point_depths: np.ndarray | None = None,
+    noise_k: float | None = None,
+) -> tuple[float, float]:
+    """The 1-sigma noise of one box observation (the front end's model, with
+    the points' camera depths and ``lifting.depth_noise_k`` when given; else
     :func:`fallback_observation_noise`)."""
     if _frontend_noise is not None:
-        return _frontend_noise(num_points, extent, depth)
+        return _frontend_noise(num_points, extent, depth, point_depths, noise_k)
     return fallback_observation_noise(num_points, extent, depth)
 
 
@@ -129,6 +133,10 @@ class Tracker:
         self.merged_away: dict[int, dict[int, int]] = {}
         self._embedding_dim: int | None = None
         self._frame = -1  # the frame being stepped
+        #: track id -> sum of 1 / sigma_t^2 over its observations (the centre information of the noise model)
+        self._obs_info: dict[int, float] = {}
+        self._fusion_streak: dict[tuple[int, int], int] = {}  # (young, older) -> consecutive pose-consistent checks
+        self._chi2: float | None = None
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -217,9 +225,45 @@ class Tracker:
                               coseen_max_share=tc.merge_coseen_max_share,
                               coseen_absent_frames=tc.merge_coseen_absent_frames or None,
                               coseen_fragment_max_seen=tc.merge_coseen_fragment_max_seen)
+        if tc.fusion_mahalanobis and self._segmenter_rules:
+            live = {i for i in dirty if i in self.tracks} | {m.kept_id for m in merges}
+            merges += fuse_young_tracks(self.tracks, live, frame_index, self._centre_covariance,
+                                        tc.fusion_young_max_seen, self._chi2_threshold, tc.fusion_extent_ratio,
+                                        tc.fusion_min_similarity, lambda t: not t.is_moving(self._frame, self._hold),
+                                        self._fusion_streak, tc.fusion_min_checks)
         for m in merges:
             self.merged_away[m.removed_id] = dict(before[m.removed_id].mask_id_counts)
+            self._fold_info(m)
         return merges
+
+    def _fold_info(self, m: Merge) -> None:
+        self._obs_info[m.kept_id] = self._obs_info.get(m.kept_id, 0.0) + self._obs_info.pop(m.removed_id, 0.0)
+
+    @property
+    def _chi2_threshold(self) -> float:
+        if self._chi2 is None:
+            from scipy.stats import chi2
+
+            self._chi2 = float(chi2.ppf(self.cfg.tracker.fusion_chi2_prob, 3))
+        return self._chi2
+
+    def _centre_covariance(self, track: Track) -> np.ndarray:
+        """The 3x3 covariance of a track's box centre: the graph's marginal when
+        a back end gave a fresh one, else ``sigma^2 I`` with ``sigma^-2`` the summed
+        ``sigma_t^-2`` of its observations (the noise model), floored at
+        ``tracker.fusion_sigma_floor_m``."""
+        c = track.covariance
+        if c is not None:
+            return np.asarray(c, dtype=np.float64)
+        info = self._obs_info.get(track.track_id, 0.0)
+        var = 1.0 / info if info > 0 else 0.25  # no observation yet: the noise model's 0.5 m ceiling
+        return max(var, self.cfg.tracker.fusion_sigma_floor_m ** 2) * np.eye(3)
+
+    #: the depth noise ``sigma(z) = k z^2`` of the detections' points, for ``Observation.sigma_t``
+    #: (``lifting.depth_noise_k``; the sparse tracker's SLAM points have none of their own)
+    @property
+    def _depth_noise_k(self) -> float | None:
+        return float(self.cfg.lifting.depth_noise_k)
 
     @property
     def _merging(self) -> bool:
@@ -230,8 +274,8 @@ class Tracker:
         the track's current rotation (the first one: gravity aligned)."""
         box = gravity_aligned_canonical(det.box) if first else canonicalize_box(det.box, track.R_ref)
         T_camera_world = invert_pose(frame.T_world_camera)
-        depth = float(np.median(transform_points(T_camera_world, det.points)[:, 2]))
-        st, sr = observation_noise(len(det.points), box.extent, depth)
+        z = transform_points(T_camera_world, det.points)[:, 2]
+        st, sr = observation_noise(len(det.points), box.extent, float(np.median(z)), z, self._depth_noise_k)
         return Observation(
             track_id=track.track_id,
             frame_index=int(frame.index),
@@ -297,6 +341,8 @@ class Tracker:
             observations.append(self._observation(track, dets[dj], frame, first=True))
             assigned.append((dets[dj], track.track_id))
             dirty.add(track.track_id)
+        for ob in observations:
+            self._obs_info[ob.track_id] = self._obs_info.get(ob.track_id, 0.0) + ob.sigma_t ** -2
         t2 = self.clock()
         timings["update"] = (t2 - t1) * 1e3
 
@@ -332,14 +378,30 @@ class Tracker:
         their own behaviour)."""
         return self.name == "egotrack3d"
 
+    @property
+    def _split_mode(self) -> str:
+        """``tracker.split_merged`` for this tracker ("off" where the rules do not apply)."""
+        return self.cfg.tracker.split_merged if self._segmenter_rules else "off"
+
+    @property
+    def _fragment_rules(self) -> bool:
+        """Whether unmatched fragments of a track update it (``tracker.fragment_absorb``)."""
+        return bool(self.cfg.tracker.fragment_absorb) and self._segmenter_rules
+
+    def _combine(self, main: Detection, extra: Detection) -> Detection:
+        """One detection from a detection and a fragment of its object (:func:`~egograph.tracking.fragments.combine`)."""
+        lc = self.cfg.lifting
+        return combine(main, extra, lc.outlier_quantile, lc.min_extent_m)
+
     def _split_merged(self, ids: list[int], dets: list[Detection]) -> list[Detection]:
         """Masks over two distinct tracks split by their boxes or dropped
         (``tracker.split_merged``, :func:`~egograph.tracking.fragments.split_merged_detections`)."""
         tc, lc = self.cfg.tracker, self.cfg.lifting
-        if tc.split_merged == "off" or not ids or not dets or not self._segmenter_rules:
+        mode = self._split_mode
+        if mode == "off" or not ids or not dets:
             return dets
         out, changed = split_merged_detections(
-            dets, [self.tracks[i] for i in ids], co_observed, tc.split_merged, tc.split_min_share,
+            dets, [self.tracks[i] for i in ids], co_observed, mode, tc.split_min_share,
             tc.split_margin_m, lc.outlier_quantile, lc.min_extent_m,
         )
         return sorted(out, key=_detection_key) if changed else dets
@@ -350,9 +412,9 @@ class Tracker:
         (``tracker.fragment_absorb``, :func:`~egograph.tracking.fragments.fragment_hosts`),
         the detections left to start tracks, and ``[(detection, track id)]``
         for every detection used."""
-        tc, lc = self.cfg.tracker, self.cfg.lifting
+        tc = self.cfg.tracker
         hosts: dict[int, int] = {}
-        if tc.fragment_absorb and len(assoc.unmatched_detections) and ids and self._segmenter_rules:
+        if self._fragment_rules and len(assoc.unmatched_detections) and ids:
             hosts = fragment_hosts(dets, [int(j) for j in assoc.unmatched_detections], [self.tracks[i] for i in ids],
                                    tc.fragment_min_share, tc.fragment_margin_m, tc.fragment_on_cloud_m,
                                    tc.fragment_min_similarity)
@@ -368,7 +430,7 @@ class Tracker:
             extra = [j for j in js if j != main]
             det = dets[main]
             for j in extra:
-                det = combine(det, dets[j], lc.outlier_quantile, lc.min_extent_m)
+                det = self._combine(det, dets[j])
             updates.append((tid, det, [dets[j] for j in extra]))
             assigned += [(dets[j], tid) for j in [main, *extra]]
         unmatched = [int(j) for j in assoc.unmatched_detections if int(j) not in hosts]
@@ -406,6 +468,7 @@ class Tracker:
         m = Merge(kept_id=kept, removed_id=removed, frame_index=int(frame_index), overlap=0.0)
         self.merged_away[removed] = dict(other.mask_id_counts)
         self.tracks[kept].absorb_track(other, m)
+        self._fold_info(m)
         self._alias[removed] = kept
         self.merges.append(m)
         return m
