@@ -52,14 +52,18 @@ def test_without_the_rule_the_duplicate_stays():
 
 
 def test_outside_the_covariance_or_unlike_it_is_not_fused():
-    far = _respawned(_cfg(), pts(BOX) + [0.15, 0.0, 0.0])  # 15 cm: d^2 = 0.0225 / 5e-4 = 45 > 11.3
+    far = _respawned(_cfg(), pts(BOX) + [0.15, 0.0, 0.0])  # 15 cm: d^2 = 0.0225 / 5e-4 = 45 > chi2_3(0.999) = 16.3
     assert sorted(far.tracks) == [1, 2]
     unlike = _respawned(_cfg(), pts(BOX) + [0.01, 0.0, 0.0], emb=B)
     assert sorted(unlike.tracks) == [1, 2]
-    bigger = _respawned(_cfg(), pts(shell((0, 0, 0), (39, 9, 9))))  # twice as long; centre 10 cm off
-    assert sorted(bigger.tracks) == [1, 2]
-    looser = _respawned(_cfg(fusion_chi2_prob=0.999999, fusion_extent_ratio=2.5), pts(shell((0, 0, 0), (29, 9, 9))))
-    assert sorted(looser.tracks) == [1]  # 30 cm long, centre 5 cm off: inside the looser test
+    longer = _respawned(_cfg(), pts(shell((0, 0, 0), (59, 9, 9))))  # 3x as long: the extents disagree
+    assert sorted(longer.tracks) == [1, 2]
+    # with the extent test opened, the covariance decides: a 60 cm box seen once has sigma_t = 6 cm, 20 cm off is within
+    assert sorted(_respawned(_cfg(fusion_extent_ratio=3.5), pts(shell((0, 0, 0), (59, 9, 9)))).tracks) == [1]
+    a_bit = _respawned(_cfg(), pts(shell((0, 0, 0), (29, 9, 9))))  # 30 cm long, centre 5 cm off: d^2 ~ 2.5
+    assert sorted(a_bit.tracks) == [1]
+    strict = _respawned(_cfg(fusion_extent_ratio=1.2), pts(shell((0, 0, 0), (29, 9, 9))))
+    assert sorted(strict.tracks) == [1, 2]
 
 
 def test_the_covariance_comes_from_the_observations():

@@ -86,7 +86,7 @@ class SparseConfig:
     split_merged: str = "drop"  # a mask over two distinct tracks: "drop" for the frame | "off" (no "split": a part has no lifted box)
     fragment_absorb: bool = True  # an unmatched fragment of a track (points in its box and on its points, alike) updates it
     merge_containment: float = 0.7  # duplicates also merge when the smaller box lies this much in the larger (and alike); > 1: off
-    merge_coseen: bool = True  # co-observed tracks merge when tracker.merge_coseen_* hold (split-mask duplicates), box containment
+    merge_coseen: bool = False  # co-observed tracks merge when tracker.merge_coseen_* hold, on box containment (measured worse: -5.5 AP on kitchen-busy)
 
 
 def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:

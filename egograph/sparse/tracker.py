@@ -41,7 +41,7 @@ from egograph.sparse.lifting import up_basis
 from egograph.tracking.association import AssociationResult, ObjectSet, cosine_similarity
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.iou import iou_3d_batch
-from egograph.tracking.merging import co_observed, split_duplicate
+from egograph.tracking.merging import co_observed, fuse_young_tracks, split_duplicate
 from egograph.tracking.track import Track
 from egograph.tracking.voxels import bounded_downsample
 from egograph.tracking.tracker import Tracker
@@ -327,10 +327,23 @@ class SparseTracker(Tracker):
         )
 
     def _merge(self, dirty: set[int], frame_index: int) -> list[Merge]:
-        return merge_duplicates(self.tracks, dirty, self.sc.merge_iou, self.sc.merge_similarity, frame_index,
-                                self.protected if self.sc.anchoring else None,
-                                containment_threshold=self.sc.merge_containment,
-                                coseen=self._split_duplicate if self.sc.merge_coseen else None)
+        """Duplicates by box IoU / containment (:func:`merge_duplicates`), then the
+        pose-consistency fusion of young tracks (``tracker.fusion_*``,
+        :func:`~egograph.tracking.merging.fuse_young_tracks`)."""
+        protected = self.protected if self.sc.anchoring else None
+        merges = merge_duplicates(self.tracks, dirty, self.sc.merge_iou, self.sc.merge_similarity, frame_index,
+                                  protected, containment_threshold=self.sc.merge_containment,
+                                  coseen=self._split_duplicate if self.sc.merge_coseen else None)
+        tc = self.cfg.tracker
+        if tc.fusion_mahalanobis:
+            live = {i for i in dirty if i in self.tracks} | {m.kept_id for m in merges}
+            merges += fuse_young_tracks(self.tracks, live, frame_index, self._centre_covariance,
+                                        tc.fusion_young_max_seen, self._chi2_threshold, tc.fusion_extent_ratio,
+                                        tc.fusion_min_similarity, lambda t: not t.is_moving(self._frame, self._hold),
+                                        self._fusion_streak, tc.fusion_min_checks, protected)
+        for m in merges:
+            self._fold_info(m)
+        return merges
 
     def _split_duplicate(self, a: Track, b: Track, containment: float) -> bool:
         """Co-observed tracks that are one object (``tracker.merge_coseen_*``, with the

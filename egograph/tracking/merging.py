@@ -240,6 +240,7 @@ def fuse_young_tracks(
     still,
     streak: dict[tuple[int, int], int] | None = None,
     min_checks: int = 1,
+    protected=None,
 ) -> list[Merge]:
     """Fusion by pose consistency (issue 15; beside Eq. 6's voxel overlap), in
     place: a young track ``y`` (seen in at most ``young_max_seen`` frames, in
@@ -255,7 +256,8 @@ def fuse_young_tracks(
     ``min_similarity`` (both need an embedding), both are ``still(track)``
     (not moving), and they were never seen in one frame (:func:`co_observed`).
     With ``streak`` (a dict kept between calls) the pair must pass in
-    ``min_checks`` consecutive checks of ``y``. The best landmark: the smallest
+    ``min_checks`` consecutive checks of ``y``; ``protected(y, l)`` (ids) shields
+    a pair (the sparse tracker's distinct anchors). The best landmark: the smallest
     ``d^T (Σ_y + Σ_l)^-1 d``. A track takes part in one fusion per call; the
     older track is kept. Returns the merges (``overlap``: 0, not a voxel ratio)."""
     young = sorted(i for i in dirty if i in tracks and len(tracks[i].seen_frames) <= young_max_seen)
@@ -284,6 +286,8 @@ def fuse_young_tracks(
                 continue
             tl = tracks[l]
             if tl.embedding is None or not still(tl) or co_observed(ty, tl):
+                continue
+            if protected is not None and protected(y, l):
                 continue
             m2 = mahalanobis_sq(cy - np.asarray(tl.box.center, dtype=np.float64), covs[y] + covs[l])
             if m2 > chi2_threshold or extent_agreement(ty.box.extent, tl.box.extent) > extent_ratio:
