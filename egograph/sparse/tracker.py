@@ -16,8 +16,9 @@ On top of the dense tracker (:class:`~egograph.tracking.tracker.Tracker`):
 - **duplicate merging** by 3D box IoU (or containment of the smaller box in
   the larger) and appearance similarity (:func:`merge_duplicates`), never
   between tracks bound to distinct active dynamic-mask anchors, nor between
-  tracks seen as separate detections of one frame unless they are the two
-  fragments of a split mask (``tracker.merge_coseen_*``, on box containment);
+  tracks seen as separate detections of one frame (with ``sparse.merge_coseen``,
+  off by default, unless they pass ``tracker.merge_coseen_*`` on box containment);
+  then the pose-consistency fusion of young tracks (``tracker.fusion_*``);
 - **per-frame segmenters** (issue 15, :mod:`egograph.tracking.fragments`): an
   unmatched fragment of a track updates it (``sparse.fragment_absorb``: its
   points in the track's box and on its points, its appearance alike; the
