@@ -266,8 +266,11 @@ def fuse_young_tracks(
     ids = sorted(tracks)
     cent = np.array([tracks[i].box.center for i in ids])
     tree = cKDTree(cent)
-    covs = {i: np.asarray(covariance(tracks[i]), dtype=np.float64) for i in ids}
-    lam_max = max(float(np.linalg.eigvalsh(c)[-1]) for c in covs.values())
+    S = np.array([covariance(tracks[i]) for i in ids], dtype=np.float64).reshape(len(ids), 3, 3)
+    lam = np.linalg.eigvalsh(S)[:, -1]  # each track's largest centre variance (one batched call)
+    covs = dict(zip(ids, S))
+    lam_of = dict(zip(ids, lam))
+    lam_max = float(lam.max())
     merges: list[Merge] = []
     used: set[int] = set()
     seen_pairs: set[tuple[int, int]] = set()
@@ -278,7 +281,7 @@ def fuse_young_tracks(
         if not still(ty) or ty.embedding is None:
             continue
         cy = np.asarray(ty.box.center, dtype=np.float64)
-        r = float(np.sqrt(chi2_threshold * (float(np.linalg.eigvalsh(covs[y])[-1]) + lam_max)))
+        r = float(np.sqrt(chi2_threshold * (float(lam_of[y]) + lam_max)))  # no pair beyond r can pass
         best: tuple[float, int] | None = None
         for k in tree.query_ball_point(cy, r=r):
             l = ids[k]
