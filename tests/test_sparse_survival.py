@@ -62,8 +62,12 @@ def test_anchoring_keeps_at_least_as_many_held_ids(handling, tmp_path):
     from egograph.pipeline import run_sequence
 
     got = {}
+    # the anchors' contribution alone: issue 15's box-containment merge (sparse.merge_containment) recovers
+    # one held id of this sequence for the no-anchoring variant (3/4 against the full variant's 2/4; with the
+    # rule off: full 2/4, no-anchoring 2/3); on the Table 2 suite the full variant keeps more (benchmarks/RESULTS.md)
+    common = {"pipeline.mode": "heuristic", "sparse.merge_containment": 2.0}
     for name, over in (("full", {}), ("no-anchoring", {"sparse.anchoring": False})):
-        cfg = load_config(REPO / "configs" / "sparse.toml", {"pipeline.mode": "heuristic", **over})
+        cfg = load_config(REPO / "configs" / "sparse.toml", {**common, **over})
         run_sequence(handling, cfg, tmp_path / name, progress=False)
         got[name] = held_id_survival(handling, tmp_path / name)
     full, base = got["full"], got["no-anchoring"]

@@ -99,3 +99,11 @@ def test_config_keys_are_checked():
 
     with pytest.raises(ConfigError, match="fusion_chi2_prob"):
         load_config("dense", overrides={"tracker.fusion_chi2_prob": 1.0})
+
+
+def test_a_protected_pair_is_never_fused():
+    """The sparse tracker passes its anchor protection (distinct active dynamic-mask anchors)."""
+    tr = _respawned(_cfg(fusion_mahalanobis=False), pts(BOX) + [0.01, 0.0, 0.0])
+    args = (tr._centre_covariance, 10, 11.34, 1.5, 0.7, lambda t: True, None, 1)
+    assert fuse_young_tracks(dict(tr.tracks), {2}, 12, *args, protected=lambda y, l: True) == []
+    assert len(fuse_young_tracks(dict(tr.tracks), {2}, 12, *args, protected=lambda y, l: False)) == 1
