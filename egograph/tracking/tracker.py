@@ -373,9 +373,9 @@ class Tracker:
     # ------------------------------------------------- per-frame segmenters (fragments.py)
     @property
     def _segmenter_rules(self) -> bool:
-        """The split / fragment rules are the dense tracker's (the OSNOM
-        baseline and the sparse tracker, whose tracks hold box corners, keep
-        their own behaviour)."""
+        """Whether the split / fragment / pose-fusion rules apply: the dense
+        tracker's (the OSNOM baseline keeps its own behaviour; the sparse
+        tracker sets its own, ``sparse.split_merged`` / ``sparse.fragment_absorb``)."""
         return self.name == "egotrack3d"
 
     @property
