@@ -190,7 +190,7 @@ class LoopsConfig:
     # one; then a keyframe at keyframe_every frames, or after keyframe_distance_m / keyframe_angle_rad of
     # input motion, or when the view changed (keyframe_min_covisible_fraction)
     keyframe_every: int = 10  # frames between keyframes at most
-    keyframe_min_gap: int = 3  # frames between keyframes at least (a fast walk must not make every frame one)
+    keyframe_min_gap: int = 2  # frames between keyframes at least (a fast walk must not make every frame one)
     keyframe_distance_m: float = 0.3  # ... or this far travelled (after keyframe_min_gap frames)
     keyframe_angle_rad: float = 0.26  # ... or turned by this much (radians, after keyframe_min_gap frames)
     keyframe_min_covisible_fraction: float = 0.5  # ... or when fewer of the objects seen now were seen at the keyframe

@@ -30,13 +30,14 @@ def cam_err(T_est, T_ref):
 
 
 def test_a_fast_walk_does_not_make_every_frame_a_keyframe():
-    # 20 cm and 0.2 rad per frame: distance / angle alone would take a keyframe every frame or two
-    pb = make_problem(n_frames=120, n_static=10, n_moving=0, obs_per_frame=5, seed=1, period_s=1.0)
+    # 0.4 m and 0.4 rad per frame: distance / angle alone would take a keyframe every frame
+    pb = make_problem(n_frames=120, n_static=10, n_moving=0, obs_per_frame=5, seed=1, period_s=0.5)
     est = KeyframeSlamEstimator(open_loop_cfg())
     fin = feed(est, pb.results)
     gaps = np.diff(est.kf_frames)
-    assert gaps.min() >= est.cfg.loops.keyframe_min_gap == 3
-    assert len(est.kf_frames) <= 120 // 3 + 1
+    g = est.cfg.loops.keyframe_min_gap
+    assert g >= 2 and gaps.min() >= g
+    assert len(est.kf_frames) <= 120 // g + 1
     assert gaps.max() <= est.cfg.loops.keyframe_every
     assert np.isfinite(fin.cameras).all() and len(fin.cameras) == 120
 
