@@ -112,20 +112,31 @@ def frame_result_to_json(result: FrameResult) -> dict:
 
 def normalise_line(line: dict) -> dict:
     """A line given as a dict (offline re-derivation): re-round its floats so
-    rewritten files follow the same formatting as streamed ones."""
+    rewritten files follow the same formatting as streamed ones. Each field is
+    rounded for all of the line's objects at once (one ``np.round`` per field,
+    not per object: a re-derived 300-frame run has ~10^5 objects-lines)."""
     d = dict(line)
     d["T_world_camera"] = _r(np.asarray(d["T_world_camera"], dtype=np.float64).reshape(16), DECIMALS["pose"])
-    objs = []
-    for o in d.get("objects", []):
-        o = dict(o)
-        o["center"] = _r(o["center"], DECIMALS["position"])
-        o["extent"] = _r(o["extent"], DECIMALS["position"])
-        o["quat_wxyz"] = _r(o["quat_wxyz"], DECIMALS["quat"])
-        if o.get("cov_center") is not None:
-            o["cov_center"] = _r(o["cov_center"], DECIMALS["cov"])
-        objs.append(o)
+    objs = [dict(o) for o in d.get("objects", [])]
+    fields = [("center", DECIMALS["position"]), ("extent", DECIMALS["position"]), ("quat_wxyz", DECIMALS["quat"])]
+    for key, dec in fields:
+        _round_field(objs, key, dec)
+    _round_field([o for o in objs if o.get("cov_center") is not None], "cov_center", DECIMALS["cov"])
     d["objects"] = objs
     return d
+
+
+def _round_field(objs: list[dict], key: str, decimals: int) -> None:
+    """``o[key] = _r(o[key], decimals)`` for every object, in one call when the
+    values stack into one array (else one by one, as before)."""
+    if not objs:
+        return
+    try:
+        rounded = _r([o[key] for o in objs], decimals)
+    except ValueError:  # ragged: shapes differ between objects
+        rounded = [_r(o[key], decimals) for o in objs]
+    for o, v in zip(objs, rounded):
+        o[key] = v
 
 
 def summary_to_json(s: TrackSummary, gt_map: dict[int, int] | None, gt_masks: bool = True) -> dict:
