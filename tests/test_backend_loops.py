@@ -280,3 +280,27 @@ def test_open_loop_keyframes_get_a_gravity_prior_and_no_absolute_pose_prior():
     assert err(T[:3, :3], [0, 0, 0]) < 1e-12
     assert err(Rotation.from_euler("z", 0.5).as_matrix() @ T[:3, :3], [3.0, -2.0, 1.0]) < 1e-12  # yaw, shift: free
     assert err(Rotation.from_euler("x", 0.05).as_matrix() @ T[:3, :3], [0, 0, 0]) == pytest.approx(0.5 * 25, rel=0.02)
+
+
+def test_a_stale_retirement_never_removes_the_key_a_new_stop_links_to():
+    """An object stops (its past is due to retire ``retire_after`` frames later),
+    moves again and stops again exactly on that date: the stale date must not
+    retire the moving node the new stop's link factor points at (it did: GTSAM
+    fault, the track's factors dropped)."""
+    pb = make_problem(n_frames=80, n_static=4, n_moving=0, obs_per_frame=4, seed=2)
+    j = pb.results[0].observations[0].track_id
+    cfg = loop_cfg()
+    R = int(cfg.backend.retire_after)
+    first_stop = 15
+    moving = set(range(10, first_stop)) | set(range(20, first_stop + R))  # stops again at first_stop + R
+    results = copy.deepcopy(pb.results)
+    for r in results:
+        for o in r.observations:
+            if o.track_id == j:
+                o.moving = r.frame_index in moving
+    est = KeyframeSlamEstimator(cfg)
+    est.closer.L.reid_every = 10 ** 9
+    run(est, results)
+    assert est.stats()["solver_faults"] == 0
+    keyed = {k for r in est.records for k in r.keys}
+    assert all(est.isam.valueExists(k) for k in keyed)

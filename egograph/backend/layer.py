@@ -619,6 +619,8 @@ class ObjectLayer:
             tr = self.tracks.get(j)
             if tr is None or (tr.moving and tr.merged_into is None):
                 continue  # gone, or moving again: its next stop schedules it anew
+            if tr.merged_into is None and tr.history and tr.history[-1][0] > t - self.retire_after:
+                continue  # it moved and stopped again since: that stop has its own date (and its link is pending)
             keys |= self._past_keys(j, include_last=False)
         if not keys:
             return
