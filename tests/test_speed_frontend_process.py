@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from run_helpers import run_outputs
 
 from egograph.errors import FrameRejected, InputError
 from egograph.frontend import parallel
@@ -24,19 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _outputs(run: Path) -> dict[str, bytes]:
     """Every output of a run, byte for byte, but the wall-clock figures (and config.toml, which names the setting)."""
-    out = {}
-    for f in sorted(run.rglob("*")):
-        if not f.is_file() or f.name in ("log.txt", "config.toml"):
-            continue
-        data = f.read_bytes()
-        if f.name == "summary.json":
-            s = json.loads(data)
-            for k in ("wall_s", "fps", "timings_ms"):
-                s.pop(k)
-            s.get("backend", {}).pop("finalize_ms", None)
-            data = json.dumps(s, sort_keys=True).encode()
-        out[str(f.relative_to(run))] = data
-    return out
+    return run_outputs(run, ("log.txt", "config.toml"))
 
 
 @pytest.fixture(scope="module")

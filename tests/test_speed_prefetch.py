@@ -4,12 +4,12 @@ byte those of the sequential reads (issue 16)."""
 
 from __future__ import annotations
 
-import json
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from run_helpers import run_outputs
 
 from egograph.io import prefetch
 from egograph.io.prefetch import PrefetchedSequence
@@ -63,19 +63,7 @@ def test_asking_out_of_order_is_an_error():
 
 def _outputs(run: Path) -> dict[str, bytes]:
     """Every output of a run, byte for byte, but the wall-clock figures."""
-    out = {}
-    for f in sorted(run.rglob("*")):
-        if not f.is_file() or f.name == "log.txt":
-            continue
-        data = f.read_bytes()
-        if f.name == "summary.json":
-            s = json.loads(data)
-            for k in ("wall_s", "fps", "timings_ms"):
-                s.pop(k)
-            s.get("backend", {}).pop("finalize_ms", None)
-            data = json.dumps(s, sort_keys=True).encode()
-        out[str(f.relative_to(run))] = data
-    return out
+    return run_outputs(run, ("log.txt",))
 
 
 @pytest.mark.parametrize("mode", ["heuristic", "online"])
