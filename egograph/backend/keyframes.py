@@ -22,8 +22,10 @@ motion, or when the objects in view changed (``keyframe_min_covisible_fraction``
 Only keyframes are graph variables. Keyframes are chained by odometry
 ``Between(K(i-1), K(i), X̂_{i-1}^-1 X̂_i)`` with the VIO noise of the frames
 between them, ``sigma(n) = sqrt(2 j^2 + n q^2)`` (white jitter ``j``, random
-walk ``q`` per sqrt(frame)), and get a weak absolute prior (the first one a
-tight one: the gauge). Every other frame's camera hangs off its keyframe by the
+walk ``q`` per sqrt(frame)); the first keyframe gets a tight prior (the
+gauge), every other one a gravity prior only (``AttitudeFactorPose3``: the
+input's up direction in the camera, ``vio_tilt_sigma_rad``; VIO observes roll
+and pitch, not yaw or position). Every other frame's camera hangs off its keyframe by the
 input's relative motion, ``X(t) = K(k) X̂_k^-1 X̂_t``; an observation at frame t
 becomes ``Between(K(k), L(j), X̂_k^-1 X̂_t Z)`` with the odometry noise of the
 ``t - k`` frames added to its own. All keyframes stay in iSAM2 (none is
