@@ -255,7 +255,7 @@ def test_open_loop_keyframes_get_a_gravity_prior_and_no_absolute_pose_prior():
     import gtsam
     from scipy.spatial.transform import Rotation
 
-    from factors.records import to_factor
+    from factors.records import FactorRecord, to_factor
 
     pb, _ = revisit_problem()
     est = KeyframeSlamEstimator(loop_cfg())
@@ -266,8 +266,6 @@ def test_open_loop_keyframes_get_a_gravity_prior_and_no_absolute_pose_prior():
     assert counts.get("gravity", 0) >= 2
     T = np.eye(4)
     T[:3, :3] = Rotation.from_euler("zyx", [0.7, 0.1, -0.2]).as_matrix()
-    from factors.records import FactorRecord
-
     f = to_factor(FactorRecord("gravity", (0,), T, np.array([0.01]), False, 0, None, direction=np.array([0.0, 0.0, 1.0])))
 
     def err(R, t):
@@ -304,3 +302,11 @@ def test_a_stale_retirement_never_removes_the_key_a_new_stop_links_to():
     assert est.stats()["solver_faults"] == 0
     keyed = {k for r in est.records for k in r.keys}
     assert all(est.isam.valueExists(k) for k in keyed)
+
+
+def test_up_axis_is_resolved_from_the_input():
+    cfg = Config()
+    assert with_input(cfg, {"source": "adt"}).loops.up_axis == "y"  # ADT's scene frame: gravity along -y
+    assert with_input(cfg, {"source": "egograph-synth:apartment-vio"}).loops.up_axis == "z"
+    cfg.loops.up_axis = "-z"
+    assert with_input(cfg, {"source": "adt"}).loops.up_axis == "-z"  # an explicit axis wins

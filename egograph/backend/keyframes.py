@@ -79,13 +79,11 @@ def resolve_pose_source(cfg: Config, meta: dict | None = None) -> str:
 
 def with_input(cfg: Config, meta: dict | None) -> Config:
     """A copy of ``cfg`` with ``[loops] pose_source`` and ``up_axis`` resolved from ``meta``."""
-    from egograph.sparse.config import resolve_up
+    from egograph.sparse.config import up_axis_name
 
     out = copy.deepcopy(cfg)
     out.loops.pose_source = resolve_pose_source(cfg, meta)
-    if out.loops.up_axis == "auto":
-        up = resolve_up("auto", meta)
-        out.loops.up_axis = {(0, 0, 1): "z", (0, 1, 0): "y", (0, -1, 0): "-y", (0, 0, -1): "-z"}[tuple(int(x) for x in up)]
+    out.loops.up_axis = up_axis_name(cfg.loops.up_axis, meta)
     return out
 
 

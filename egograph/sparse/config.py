@@ -89,11 +89,17 @@ class SparseConfig:
     merge_coseen: bool = False  # co-observed tracks merge when tracker.merge_coseen_* hold, on box containment (measured worse: -5.5 AP on kitchen-busy)
 
 
-def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:
-    """The world's up vector for ``up_axis`` (``auto``: +y for ADT sequences, whose
-    scene frame has gravity along -y, else +z as in the synthetic scenes)."""
+def up_axis_name(name: str, meta: dict | None = None) -> str:
+    """``up_axis`` with ``auto`` resolved: ``y`` for ADT sequences, whose scene
+    frame has gravity along -y, else ``z`` as in the synthetic scenes."""
     if name == "auto":
-        name = "y" if meta and ("adt" in meta or str(meta.get("source", "")).startswith("adt")) else "z"
+        return "y" if meta and ("adt" in meta or str(meta.get("source", "")).startswith("adt")) else "z"
+    return name
+
+
+def resolve_up(name: str, meta: dict | None = None) -> np.ndarray:
+    """The world's up vector for ``up_axis`` (:func:`up_axis_name` resolves ``auto``)."""
+    name = up_axis_name(name, meta)
     if name not in UP_AXES:
         raise ConfigError(f"[sparse] up_axis must be auto or one of {', '.join(UP_AXES)}, got {name!r}")
     return np.array(UP_AXES[name], dtype=np.float64)
@@ -138,4 +144,4 @@ def sparse_config(cfg: Config | dict | None) -> SparseConfig:
     return sc
 
 
-__all__ = ["SparseConfig", "sparse_config", "resolve_up", "UP_AXES"]
+__all__ = ["SparseConfig", "sparse_config", "resolve_up", "up_axis_name", "UP_AXES"]
