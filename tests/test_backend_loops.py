@@ -7,7 +7,7 @@ import pytest
 
 from egograph.backend import make_estimator
 from egograph.backend.keyframes import KeyframeSlamEstimator, camera_noise, resolve_pose_source, with_input
-from egograph.backend.synthetic import make_problem
+from egograph.backend.synthetic import make_problem, reappear_as_new_tracks
 from egograph.config import Config
 from egograph.errors import ConfigError
 
@@ -82,17 +82,7 @@ def revisit_problem(seed=0, drift_yaw=0.004, drift_t=0.012, look_alike=False):
     emb = {j: v / np.linalg.norm(v) for j, v in ((j, rng.normal(size=16)) for j in range(30))}
     if look_alike:
         emb = {j: emb[0] for j in emb}
-    last, ident, gen = {}, {}, {}
-    for r in pb.results:
-        for o in r.observations:
-            g = o.track_id
-            if g in last and r.frame_index - last[g] > 150:
-                gen[g] = gen.get(g, 0) + 1
-            last[g] = r.frame_index
-            o.track_id = g + 1000 * gen.get(g, 0)
-            ident[o.track_id] = g
-            o.embedding = emb[g]
-    return pb, ident
+    return pb, reappear_as_new_tracks(pb, gap_frames=150, embeddings=emb)
 
 
 def loop_cfg(closure="on"):

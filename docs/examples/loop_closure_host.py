@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from egograph.backend import ObjectLayer  # noqa: E402
 from egograph.backend.layer import LayerUpdate  # noqa: E402
 from egograph.backend.loops import LoopCloser  # noqa: E402
-from egograph.backend.synthetic import make_problem  # noqa: E402
+from egograph.backend.synthetic import make_problem, reappear_as_new_tracks  # noqa: E402
 from egograph.config import Config  # noqa: E402
 from egograph.geometry import invert_pose  # noqa: E402
 from factors.noise import pose_sigmas  # noqa: E402
@@ -42,14 +42,7 @@ def revisits(seed: int = 0):
                       sigma_t=0.03, sigma_r=0.03, drift_yaw_per_s=0.004, drift_trans_per_s=0.012)
     rng = np.random.default_rng(seed)
     emb = {j: v / np.linalg.norm(v) for j, v in ((j, rng.normal(size=16)) for j in range(24))}
-    last, gen = {}, {}
-    for r in pb.results:
-        for o in r.observations:
-            g = o.track_id
-            if g in last and r.frame_index - last[g] > 150:
-                gen[g] = gen.get(g, 0) + 1
-            last[g] = r.frame_index
-            o.track_id, o.embedding = g + 1000 * gen.get(g, 0), emb[g]
+    reappear_as_new_tracks(pb, gap_frames=150, embeddings=emb)
     return pb
 
 

@@ -145,3 +145,26 @@ def split_track(problem: SyntheticProblem, track: int, new_id: int, merge_frame:
         if r.frame_index == merge_frame:
             r.merges.append(Merge(track, new_id, merge_frame))
     return problem
+
+
+def reappear_as_new_tracks(problem: SyntheticProblem, gap_frames: int = 150, id_stride: int = 1000,
+                           embeddings: dict[int, np.ndarray] | None = None) -> dict[int, int]:
+    """What a tracker on drifted poses does: an object seen again after more
+    than ``gap_frames`` comes back under a NEW track id (``id + id_stride * k``
+    on its k-th return). Sets every observation's ``embedding`` from
+    ``embeddings`` (by original id) when given. Modifies ``problem`` in place;
+    returns the original object of every track id used."""
+    last: dict[int, int] = {}
+    gen: dict[int, int] = {}
+    ident: dict[int, int] = {}
+    for r in problem.results:
+        for o in r.observations:
+            g = o.track_id
+            if g in last and r.frame_index - last[g] > gap_frames:
+                gen[g] = gen.get(g, 0) + 1
+            last[g] = r.frame_index
+            o.track_id = g + id_stride * gen.get(g, 0)
+            ident[o.track_id] = g
+            if embeddings is not None:
+                o.embedding = embeddings[g]
+    return ident
