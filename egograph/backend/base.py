@@ -124,6 +124,20 @@ def graph_summary(records: list[FactorRecord], keys: KeyScheme = OBJECT_KEYS) ->
     return {"factors": dict(kinds), "keys": dict(sym), "num_factors": len(records), "num_keys": len(allkeys)}
 
 
+def layer_stats(layer, faults: Faults, invalid_camera_poses) -> dict:
+    """The figures every estimator with an object layer reports beside its
+    graph summary: observations, faults and the map's size."""
+    return dict(
+        observations=layer.n_observations,
+        dropped_observations=len(layer.dropped),
+        solver_faults=len(faults.solver),
+        dropped_factors=len(faults.dropped_factors),
+        invalid_camera_poses=len(invalid_camera_poses),
+        objects=len(layer.alive_tracks()),
+        merges=len(layer.merges),
+    )
+
+
 def publish_estimates(layer, poses: dict[int, np.ndarray], covs: dict[int, np.ndarray | None],
                       camera_pose: Callable[[int], np.ndarray], store: dict[int, ObjectEstimate],
                       correction: Callable[[np.ndarray], np.ndarray] | None = None) -> dict[int, ObjectEstimate]:

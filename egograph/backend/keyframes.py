@@ -45,7 +45,8 @@ from dataclasses import replace
 import gtsam
 import numpy as np
 
-from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
+from egograph.backend.base import (OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, layer_stats,
+                                   publish_estimates)
 from egograph.backend.kfmemory import KeyframeMemory
 from egograph.backend.layer import LayerUpdate, ObjectLayer
 from egograph.backend.online import CameraTrack, _with_pose
@@ -463,13 +464,7 @@ class KeyframeSlamEstimator(KeyframeMemory):
             pose_source=resolve_pose_source(self.cfg),
             keyframes=len(self.kf_frames),
             keyframes_culled=len(self._culled),
-            observations=self.layer.n_observations,
-            dropped_observations=len(self.layer.dropped),
-            solver_faults=len(self.faults.solver),
-            dropped_factors=len(self.faults.dropped_factors),
-            invalid_camera_poses=len(self.inputs.invalid),
-            objects=len(self.layer.alive_tracks()),
-            merges=len(self.layer.merges),
+            **layer_stats(self.layer, self.faults, self.inputs.invalid),
             loop_closures=self.closer.summary(),
         )
         return s

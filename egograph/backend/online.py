@@ -8,7 +8,8 @@ from collections import Counter
 import gtsam
 import numpy as np
 
-from egograph.backend.base import OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, publish_estimates
+from egograph.backend.base import (OBJECT_KEYS, Faults, FinalEstimate, graph_summary, guarded_update, layer_stats,
+                                   publish_estimates)
 from egograph.backend.layer import Fold, LayerUpdate, ObjectLayer
 from egograph.config import Config
 from egograph.geometry import is_valid_pose
@@ -255,13 +256,7 @@ class OnlineEstimator:
         s.update(
             factors_added=dict(self.added),
             mode=self.mode,
-            observations=self.layer.n_observations,
-            dropped_observations=len(self.layer.dropped),
-            solver_faults=len(self.faults.solver),
-            dropped_factors=len(self.faults.dropped_factors),
-            invalid_camera_poses=len(self.cams.invalid),
-            objects=len(self.layer.alive_tracks()),
-            merges=len(self.layer.merges),
+            **layer_stats(self.layer, self.faults, self.cams.invalid),
         )
         return s
 
