@@ -187,12 +187,12 @@ class LoopsConfig:
     trusted_prior_sigma_r: float = 0.0005  # ground_truth poses: 1-sigma camera prior, radians
     closed_loop_preset: str = "tum"  # closed-loop SLAM output: a factors/noise.py trajectory preset
     # open_loop: VIO noise per frame, white jitter + random walk (m, rad; walk per sqrt(frame))
-    vio_jitter_t_m: float = 0.003  # open_loop odometry: white jitter per frame, metres
-    vio_jitter_r_rad: float = 0.002  # open_loop odometry: white jitter per frame, radians
-    vio_walk_t_m: float = 0.004  # open_loop odometry: random walk, metres per sqrt(frame)
-    vio_walk_r_rad: float = 0.001  # open_loop odometry: random walk, radians per sqrt(frame)
-    drift_fraction: float = 0.03  # open-loop VIO drifts by up to this fraction of the distance walked (1-3 %)
-    drift_rad_per_m: float = 0.003  # ... and turns (yaw) by up to this per metre walked
+    vio_jitter_t_m: float = 0.0015  # open_loop odometry: white jitter per frame, metres
+    vio_jitter_r_rad: float = 0.001  # open_loop odometry: white jitter per frame, radians
+    vio_walk_t_m: float = 0.002  # open_loop odometry: random walk, metres per sqrt(frame)
+    vio_walk_r_rad: float = 0.0005  # open_loop odometry: random walk, radians per sqrt(frame)
+    drift_fraction: float = 0.02  # open-loop VIO drifts by about this fraction of the distance walked (published: 1-3 %)
+    drift_rad_per_m: float = 0.002  # ... and turns (yaw) by about this per metre walked
     vio_prior_sigma_t: float = 2.0  # fixed-lag window on open-loop poses (closure off): weak absolute prior, metres
     vio_prior_sigma_r: float = 0.3  # ... radians
     vio_tilt_sigma_rad: float = 0.003  # keyframe graph: gravity prior on each keyframe's up (roll/pitch; VIO ~0.1-0.2 deg), rad
