@@ -31,7 +31,8 @@ def test_drift_suite_loads_with_a_gt_pose_variant_per_sequence():
     for c, d in zip(clean, drift):
         assert c.name == d.name and c.poses == "gt" and d.poses == "input"
         assert c.cache_key() == d.cache_key() + "-gtposes"
-    assert sum(q.preset == "apartment-vio" and q.in_mean for q in drift) == 3  # (+ one longer run out of the means)
+    assert sum(q.preset == "apartment-vio" and q.in_mean for q in drift) == 3
+    assert all(q.frames >= 1200 for q in drift)  # a realistic pace: ~0.1 m between frames while walking
     assert s.method("camera-only").baseline == "input-trajectory"
 
 
