@@ -21,21 +21,59 @@ _AXIS_PERMS = np.array(
 )
 
 
+#: from this many points on, :func:`_trimmed_range` selects each tail before partitioning it
+SELECT_MIN_POINTS = 2048
+
+
 def _trimmed_range(local: np.ndarray, q: float) -> tuple[np.ndarray, np.ndarray]:
     """The ``q`` and ``1 - q`` quantiles of each column (numpy's default
     "linear" definition), by partial sorting (``np.partition``) instead of a
-    full sort."""
+    full sort; from :data:`SELECT_MIN_POINTS` rows on, only the column's tails
+    are partitioned (:func:`_order_stats`: the same values, bit for bit)."""
     n = len(local)
     h_lo, h_hi = (n - 1) * q, (n - 1) * (1.0 - q)
     i_lo, i_hi = int(np.floor(h_lo)), int(np.floor(h_hi))
-    kth = sorted({i_lo, min(i_lo + 1, n - 1), i_hi, min(i_hi + 1, n - 1)})
-    part = np.partition(local, kth, axis=0)
+    j_lo, j_hi = min(i_lo + 1, n - 1), min(i_hi + 1, n - 1)
+    if n >= SELECT_MIN_POINTS:
+        v = np.stack([_order_stats(c, (i_lo, j_lo, i_hi, j_hi)) for c in np.ascontiguousarray(local.T)], axis=1)
+        lo_i, lo_j, hi_i, hi_j = v
+    else:
+        part = np.partition(local, sorted({i_lo, j_lo, i_hi, j_hi}), axis=0)
+        lo_i, lo_j, hi_i, hi_j = part[i_lo], part[j_lo], part[i_hi], part[j_hi]
+    return lo_i + (h_lo - i_lo) * (lo_j - lo_i), hi_i + (h_hi - i_hi) * (hi_j - hi_i)
 
-    def at(h: float, i: int) -> np.ndarray:
-        j = min(i + 1, n - 1)
-        return part[i] + (h - i) * (part[j] - part[i])
 
-    return at(h_lo, i_lo), at(h_hi, i_hi)
+def _order_stats(x: np.ndarray, ranks: tuple[int, int, int, int]) -> np.ndarray:
+    """``np.sort(x)[ranks]`` for two ranks near each end of a finite ``x``
+    (``ranks = (lo, lo + 1, hi, hi + 1)`` or the same clipped to ``len(x) - 1``).
+
+    Each tail is cut off at a value taken from an even sample of ``x``
+    with a margin; when the cut holds enough values (every value beyond
+    it is kept, so the tail's order statistics are the cut's), only those
+    are partitioned, else the whole column is. Exact either way."""
+    n = len(x)
+    lo, lo1, hi, hi1 = ranks
+    s = np.sort(x[:: max(n // 256, 1)])
+    m = len(s)
+    out = np.empty(4)
+    k = min(int(1.5 * m * (lo1 + 1) / n) + 4, m - 1)  # 1.5 times the tail's share of the sample, plus 4
+    sub = x[np.flatnonzero(x <= s[k])]
+    if len(sub) > lo1:
+        part = np.partition(sub, (lo, lo1))
+        out[0], out[1] = part[lo], part[lo1]
+    else:
+        part = np.partition(x, (lo, lo1))
+        out[0], out[1] = part[lo], part[lo1]
+    k = max(m - 1 - int(1.5 * m * (n - hi) / n) - 4, 0)
+    sub = x[np.flatnonzero(x >= s[k])]
+    skip = n - len(sub)  # values below the cut: the ranks within ``sub`` are that much lower
+    if hi >= skip:
+        part = np.partition(sub, (hi - skip, hi1 - skip))
+        out[2], out[3] = part[hi - skip], part[hi1 - skip]
+    else:
+        part = np.partition(x, (hi, hi1))
+        out[2], out[3] = part[hi], part[hi1]
+    return out
 
 
 def box_pca(
@@ -69,6 +107,13 @@ def box_pca(
         w = w if finite is None else w[finite]
         if not (np.all(np.isfinite(w)) and np.all(w >= 0) and w.sum() > 0):
             w = None
+    return _fit(P, w, outlier_quantile, min_extent)[0]
+
+
+def _fit(P: np.ndarray, w: np.ndarray | None, outlier_quantile: float,
+         min_extent: float) -> tuple[OrientedBox, np.ndarray, np.ndarray]:
+    """:func:`box_pca` of finite points ``P`` (N >= 1) with valid weights
+    ``w`` (or None); also returns the (weighted) mean and ``P - mean``."""
     mean = P.mean(axis=0) if w is None else (w @ P) / w.sum()
     X = P - mean
     if len(P) < 3:
@@ -90,7 +135,23 @@ def box_pca(
         lo, hi = local.min(axis=0), local.max(axis=0)
     extent = np.maximum(hi - lo, min_extent)
     center = mean + R @ ((hi + lo) / 2.0)
-    return OrientedBox(center=center, rotation=R, extent=extent)
+    return OrientedBox(center=center, rotation=R, extent=extent), mean, X
+
+
+def box_pca_sphere(points: np.ndarray, outlier_quantile: float = 0.02,
+                   min_extent: float = 0.005) -> tuple[OrientedBox, np.ndarray, float]:
+    """``BOX_PCA(P)`` (:func:`box_pca`, unweighted) and the sphere about P's
+    mean that holds every point: ``(box, P.mean(axis=0), max_k |p_k - mean|)``,
+    bit for bit what the three separate computations give, from one pass
+    over P (a track's box, centroid and radius at each update, Eq. 5)."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not np.isfinite(P).all():
+        box = box_pca(P, outlier_quantile, min_extent)
+        m = P.mean(axis=0)
+        return box, m, float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
+    box, mean, X = _fit(P, None, outlier_quantile, min_extent)
+    S = X * X
+    return box, mean, float(np.sqrt(np.max(S[:, 0] + S[:, 1] + S[:, 2])))  # = np.sum(S, axis=1), same order
 
 
 def canonicalize_box(box: OrientedBox, R_ref: np.ndarray) -> OrientedBox:

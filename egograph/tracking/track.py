@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from egograph.frontend.boxes import box_pca, canonicalize_box, gravity_aligned_canonical
+from egograph.frontend.boxes import box_pca, box_pca_sphere, canonicalize_box, gravity_aligned_canonical
 from egograph.observations import Detection, Merge, ObjectEstimate, TrackState, TrackSummary
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.frameset import FrameSet
@@ -113,16 +113,20 @@ class Track:
         P, size = bounded_downsample(points, self.voxel_size, self.max_points, base)
         self.points = P
         self.voxel_size = size
-        box = box_pca(box_sample(P, getattr(self, "box_points", 0)), self.outlier_quantile, self.min_extent)
+        S = box_sample(P, getattr(self, "box_points", 0))
+        if S is P:  # the box, the centroid and the radius from one pass (bit for bit the same)
+            box, m, self.radius = box_pca_sphere(P, self.outlier_quantile, self.min_extent)
+        else:
+            box = box_pca(S, self.outlier_quantile, self.min_extent)
+            m = P.mean(axis=0)
+            self.radius = float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
+        self.centroid = m
         self.pca_box = canonicalize_box(box, self.R_ref)
         self.R_ref = self.pca_box.rotation
         self._pca_stamp = int(frame_index)
         self._cloud: SampledCloud | None = None
         self._cloud_n = -1
         self._voxels: tuple[float, np.ndarray] | None = None
-        m = P.mean(axis=0)
-        self.centroid = m
-        self.radius = float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
 
     @property
     def has_fresh_estimate(self) -> bool:
