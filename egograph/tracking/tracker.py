@@ -242,10 +242,10 @@ class Tracker:
 
     @property
     def _chi2_threshold(self) -> float:
-        if self._chi2 is None:
-            from scipy.stats import chi2
+        if self._chi2 is None:  # chi2_3's quantile as scipy.stats.chi2.ppf computes it, without its 0.4 s import
+            from scipy.special import gammaincinv
 
-            self._chi2 = float(chi2.ppf(self.cfg.tracker.fusion_chi2_prob, 3))
+            self._chi2 = float(2.0 * gammaincinv(1.5, self.cfg.tracker.fusion_chi2_prob))
         return self._chi2
 
     def _centre_covariance(self, track: Track) -> np.ndarray:
