@@ -34,6 +34,37 @@ def track_label(track_id: int) -> int:
 NO_LINKS = (np.zeros(0, np.int64), np.zeros(0, np.int64))
 
 
+def _unique(a: np.ndarray, index: bool = False, inverse: bool = False, counts: bool = False):
+    """``np.unique`` of a 1-D integer array, with the same outputs (first
+    index, inverse, counts) bit for bit, without its per-call overhead
+    (the windows here hold a few hundred points on a handful of masks)."""
+    a = np.asarray(a).ravel()
+    order = np.argsort(a, kind="stable") if (index or inverse) else None
+    srt = np.sort(a) if order is None else a[order]
+    flag = np.empty(len(srt), bool)
+    flag[:1] = True
+    np.not_equal(srt[1:], srt[:-1], out=flag[1:])
+    out = [srt[flag]]
+    if index:
+        out.append(order[flag])
+    if inverse:
+        inv = np.empty(len(a), np.intp)
+        inv[order] = np.cumsum(flag) - 1
+        out.append(inv)
+    if counts:
+        out.append(np.diff(np.append(np.flatnonzero(flag), len(srt))))
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+def _isin(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.isin(a, b)`` for small 1-D integer arrays."""
+    a = np.asarray(a)
+    if len(b) == 0 or len(a) == 0:
+        return np.zeros(a.shape, bool)
+    b = np.sort(b)
+    return b[np.minimum(np.searchsorted(b, a), len(b) - 1)] == a
+
+
 def link_masks(prev_own: np.ndarray, next_own: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Mutual-majority links between two labellings of the same K points.
 
@@ -63,9 +94,9 @@ def _pair_votes(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     how often each occurs: ``np.unique(..., axis=0, return_counts=True)``,
     with each column numbered first so that the pairs are one int64 key each
     (3-8x faster than ``unique`` over rows)."""
-    ua, ia = np.unique(a, return_inverse=True)
-    ub, ib = np.unique(b, return_inverse=True)
-    keys, votes = np.unique(ia.astype(np.int64).ravel() * len(ub) + ib.ravel(), return_counts=True)
+    ua, ia = _unique(a, inverse=True)
+    ub, ib = _unique(b, inverse=True)
+    keys, votes = _unique(ia.astype(np.int64) * len(ub) + ib, counts=True)
     return np.stack([ua[keys // len(ub)], ub[keys % len(ub)]], axis=1), votes
 
 
@@ -90,12 +121,13 @@ def map_ids(ids: np.ndarray, keys: np.ndarray, values: np.ndarray) -> np.ndarray
     ids = np.asarray(ids, np.int64)
     if len(keys) == 0:
         return np.zeros(ids.shape, np.int64)
-    pos = np.clip(np.searchsorted(keys, ids), 0, len(keys) - 1)
+    pos = np.minimum(np.searchsorted(keys, ids), len(keys) - 1)
     return np.where((keys[pos] == ids) & (ids != 0), values[pos], 0)
 
 
 def reference_tables(
-    frames: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]], ref: int, link_max_m: float = 0.0
+    frames: list[tuple[np.ndarray, np.ndarray, np.ndarray | None]], ref: int, link_max_m: float = 0.0,
+    centroids: list[tuple[np.ndarray, np.ndarray]] | None = None,
 ) -> list[tuple[np.ndarray, np.ndarray]]:
     """Per frame ``j`` of a window, the table ``(ids_j, ids_ref)`` (sorted by
     ``ids_j``) that carries frame ``j``'s mask ids into frame ``ref``'s.
@@ -112,7 +144,9 @@ def reference_tables(
     grid), a mask still unlinked takes the label of the neighbouring frame's
     mask whose points' world centroid is nearest, when the two are mutual
     nearest and within ``link_max_m`` (:func:`link_by_centroids`; 0 = off).
-    A mask with no label has no entry.
+    A mask with no label has no entry. ``centroids``: each frame's
+    :func:`mask_centroids`, when the caller keeps them (a frame is in
+    ``window + 1`` windows; they depend on the frame alone).
     """
     L = len(frames)
     if L == 0:
@@ -120,11 +154,16 @@ def reference_tables(
     if not 0 <= ref < L:
         raise ValueError(f"reference frame {ref} outside a window of {L} frames")
     ids_ref, own_ref = (np.asarray(a, np.int64) for a in frames[ref][:2])
-    labels = np.unique(own_ref[own_ref != 0])
+    labels = _unique(own_ref[own_ref != 0])
     tables: list[tuple[np.ndarray, np.ndarray]] = [NO_LINKS] * L
     tables[ref] = (labels, labels)
     geometric = link_max_m > 0 and all(f[2] is not None for f in frames)
-    centroids = [mask_centroids(f[1], f[2]) for f in frames] if geometric else []
+    if not geometric:
+        centroids = []
+    elif centroids is None:
+        centroids = [mask_centroids(f[1], f[2]) for f in frames]
+    elif len(centroids) != L:
+        raise ValueError(f"{len(centroids)} centroid tables for a window of {L} frames")
     for order in (range(ref - 1, -1, -1), range(ref + 1, L)):
         on = own_ref != 0
         carry_ids, carry_lab = ids_ref[on], own_ref[on]
@@ -140,7 +179,7 @@ def reference_tables(
             known = _learn_persistent(known, table)
             lab_j = map_ids(own_j, *table)
             new = lab_j != 0
-            carry_ids, first = np.unique(np.concatenate([ids_j[new], carry_ids]), return_index=True)
+            carry_ids, first = _unique(np.concatenate([ids_j[new], carry_ids]), index=True)
             carry_lab = np.concatenate([lab_j[new], carry_lab])[first]
             near = j
     return tables
@@ -150,13 +189,13 @@ def _with_persistent(table, own_j: np.ndarray, known) -> tuple[np.ndarray, np.nd
     """Frame j's links with its track labels (:func:`track_label`) mapped as
     they were in a frame nearer the reference (the tracker says they are the
     same object); vote links keep the masks and reference ids left over."""
-    labels = np.unique(own_j[own_j < 0])
+    labels = _unique(own_j[own_j < 0])
     ref_ids = map_ids(labels, *known)
     have = ref_ids != 0
     if not have.any():
         return table
     p_keys, p_vals = labels[have], ref_ids[have]
-    keep = ~np.isin(table[0], p_keys) & ~np.isin(table[1], p_vals)
+    keep = ~_isin(table[0], p_keys) & ~_isin(table[1], p_vals)
     return _table(np.concatenate([p_keys, table[0][keep]]), np.concatenate([p_vals, table[1][keep]]))
 
 
@@ -171,7 +210,7 @@ def _learn_persistent(known, table) -> tuple[np.ndarray, np.ndarray]:
     neg = table[0] < 0
     keys = np.concatenate([known[0], table[0][neg]])
     vals = np.concatenate([known[1], table[1][neg]])
-    keys, first = np.unique(keys, return_index=True)
+    keys, first = _unique(keys, index=True)
     return keys, vals[first]
 
 
@@ -182,10 +221,21 @@ def mask_centroids(owners: np.ndarray, positions: np.ndarray) -> tuple[np.ndarra
     ok = (own != 0) & np.isfinite(P).all(axis=1)
     if not ok.any():
         return np.zeros(0, np.int64), np.zeros((0, 3))
-    ids, inv = np.unique(own[ok], return_inverse=True)
+    ids, inv = _unique(own[ok], inverse=True)
     n = np.bincount(inv, minlength=len(ids)).astype(np.float64)
     C = np.stack([np.bincount(inv, weights=P[ok, c], minlength=len(ids)) for c in range(3)], axis=1) / n[:, None]
     return ids, C
+
+
+def cached_centroids(rec) -> tuple[np.ndarray, np.ndarray]:
+    """``mask_centroids(rec.own, rec.P)`` of a window's record, kept on it
+    (not a dataclass field: older checkpoints lack it) while ``rec.own`` is
+    the array they came from (the tracker's relabelling replaces it)."""
+    own, cents = rec.__dict__.get("_centroids", (None, None))
+    if own is not rec.own:
+        cents = mask_centroids(rec.own, rec.P)
+        rec.__dict__["_centroids"] = (rec.own, cents)
+    return cents
 
 
 def link_by_centroids(ids_a: np.ndarray, C_a: np.ndarray, ids_b: np.ndarray, C_b: np.ndarray,
@@ -206,9 +256,9 @@ def _add_geometric_links(table, centroids_j, centroids_near, table_near, max_m: 
     unlinked masks to the still unclaimed labelled masks of the neighbour
     (``centroids_*``: :func:`mask_centroids` of the two frames)."""
     (ids_j, C_j), (ids_n, C_n) = centroids_j, centroids_near
-    free_j = ~np.isin(ids_j, table[0])
+    free_j = ~_isin(ids_j, table[0])
     lab_n = map_ids(ids_n, *table_near)
-    free_n = (lab_n != 0) & ~np.isin(lab_n, table[1])
+    free_n = (lab_n != 0) & ~_isin(lab_n, table[1])
     a, b = link_by_centroids(ids_j[free_j], C_j[free_j], ids_n[free_n], C_n[free_n], max_m)
     if len(a) == 0:
         return table

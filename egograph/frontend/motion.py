@@ -48,7 +48,8 @@ import numpy as np
 from egograph.config import MotionConfig
 from egograph.errors import ConfigError, InputError
 from egograph.frontend.lifting import backproject, depth_edges
-from egograph.frontend.mask_links import map_ids, reference_tables, relabel_to_reference, track_label
+from egograph.frontend.mask_links import (cached_centroids, map_ids, reference_tables, relabel_to_reference,
+                                          track_label)
 from egograph.frontend.motion_scores import (  # re-exported: the Eq. 1-2 functions live there
     NO_MOTION,
     MotionScore,
@@ -383,7 +384,8 @@ class MotionDetector:
         if cfg.aggregate == "per_step" and self.incremental:
             # every chain of the window, from the displacements cached at push time
             # each displacement's mask, in the scored frame's ids (mask_links: ids need not persist)
-            to_ref = reference_tables([(r.ids, r.own, r.P) for r in recs], ref, cfg.mask_link_max_m)
+            cents = [cached_centroids(r) for r in recs] if cfg.mask_link_max_m > 0 else None
+            to_ref = reference_tables([(r.ids, r.own, r.P) for r in recs], ref, cfg.mask_link_max_m, cents)
             parts = []
             for s, r in enumerate(recs[1:]):
                 if r.step_ok is None:
