@@ -23,3 +23,24 @@ def test_fusion_chi2_threshold_does_not_import_scipy_stats():
             "assert 'scipy.stats' not in sys.modules, 'scipy.stats imported'\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_inside_box_is_the_all_axes_test():
+    import numpy as np
+
+    from egograph.tracking.fragments import inside_box
+    from egograph.types import OrientedBox
+
+    rng = np.random.default_rng(4)
+    for trial in range(50):
+        R = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        box = OrientedBox(center=rng.normal(size=3) * 0.1, rotation=R, extent=rng.uniform(0.05, 0.5, size=3))
+        P = rng.normal(size=(int(rng.integers(0, 3000)), 3)) * 0.3
+        for margin in (0.0, 0.03):
+            local = (P - box.center) @ R
+            want = np.all(np.abs(local) <= box.extent / 2.0 + margin, axis=1)
+            got = inside_box(P, box, margin)
+            assert got.shape == want.shape and np.array_equal(got, want)
+    # on the faces: a point exactly at +-extent/2 along an axis is inside
+    box = OrientedBox(center=np.zeros(3), rotation=np.eye(3), extent=np.array([2.0, 4.0, 6.0]))
+    assert inside_box(np.array([[1.0, -2.0, 3.0], [1.0, 0.0, 3.0000001]]), box).tolist() == [True, False]
