@@ -41,7 +41,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from egograph.config import AssociationConfig
-from egograph.tracking.chamfer import SampledCloud, chamfer_lower_bounds
+from egograph.tracking.chamfer import SampledCloud, centroid_box_bounds, chamfer_lower_bounds
 from egograph.tracking.iou import box_arrays, iou_3d_batch
 from egograph.types import OrientedBox
 
@@ -157,7 +157,7 @@ class AssociationResult:
     num_costed: int = 0  # pairs whose full cost (with Chamfer) was computed
     num_iou: int = 0  # pairs whose exact IoU was computed (the IoU upper bound let them through)
     num_iou_overlap: int = 0  # ... of which the boxes overlap (exact IoU > 0)
-    num_chamfer_bounded: int = 0  # pairs the Chamfer box bound dropped (no exact IoU or Chamfer needed)
+    num_chamfer_bounded: int = 0  # pairs the Chamfer box bounds dropped (no exact IoU or Chamfer needed)
 
 
 def iou_upper_bound(tracks: ObjectSet, detections: ObjectSet, ti: np.ndarray, dj: np.ndarray) -> np.ndarray:
@@ -271,12 +271,17 @@ def associate(
         tracks.embeddings, tracks.has_embedding, detections.embeddings, detections.has_embedding, ti[feat], dj[feat]
     )
     lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
-    # a tighter Chamfer bound (each sample's mean distance to the other's AABB; O(N), batched) where the first passes
-    near = np.flatnonzero(lb <= limit)
-    box_lb = chamfer_lower_bounds(tracks.clouds, detections.clouds, ti[near], dj[near])
-    chamfer_lb[near] = np.maximum(chamfer_lb[near], box_lb - 1e-9 * (1.0 + box_lb))  # margin for rounding
+    # tighter Chamfer bounds where the first passes: each sample's centroid's distance to the other's
+    # AABB (O(1) a pair), then, where that passes too, each sample's mean distance to it (O(N), batched)
+    near0 = np.flatnonzero(lb <= limit)
+    cent_lb = centroid_box_bounds(tracks.clouds, detections.clouds, ti[near0], dj[near0])
+    chamfer_lb[near0] = np.maximum(chamfer_lb[near0], cent_lb - 1e-9 * (1.0 + cent_lb))  # margin for rounding
     lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
-    box_dropped = int(np.count_nonzero(lb[near] > limit[near]))
+    near = near0[lb[near0] <= limit[near0]]
+    box_lb = chamfer_lower_bounds(tracks.clouds, detections.clouds, ti[near], dj[near])
+    chamfer_lb[near] = np.maximum(chamfer_lb[near], box_lb - 1e-9 * (1.0 + box_lb))
+    lb = matching_cost(iou, chamfer_lb, s, cfg.lambda_iou, cfg.lambda_chamfer, cfg.lambda_feat)
+    box_dropped = int(np.count_nonzero(lb[near0] > limit[near0]))
     # exact IoU only where the bounds can keep the cost under max_cost
     maybe = np.flatnonzero((lb <= limit) & (iou > 0))
     iou[maybe] = iou_3d_batch(

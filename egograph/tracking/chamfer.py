@@ -107,16 +107,37 @@ def chamfer_lower_bounds(clouds_a: list["SampledCloud"], clouds_b: list["Sampled
     return 0.5 * (to_b + to_a)
 
 
+def centroid_box_bounds(clouds_a: list["SampledCloud"], clouds_b: list["SampledCloud"], ia: np.ndarray,
+                        ib: np.ndarray) -> np.ndarray:
+    """A cheaper, weaker :func:`chamfer_lower_bounds`: the distance to a box is
+    a convex function, so a sample's mean distance to the other's box is at
+    least its centroid's distance to it (Jensen's inequality); O(1) a pair
+    once each sample's centroid is known, where the box bound is O(samples)."""
+    ia, ib = np.asarray(ia, dtype=np.intp), np.asarray(ib, dtype=np.intp)
+    if len(ia) == 0:
+        return np.zeros(0)
+    ua, inv_a = np.unique(ia, return_inverse=True)
+    ub, inv_b = np.unique(ib, return_inverse=True)
+    ca = np.array([clouds_a[k].centroid for k in ua])[inv_a]
+    cb = np.array([clouds_b[k].centroid for k in ub])[inv_b]
+    lo_a, hi_a = (np.array([clouds_a[k].bounds[i] for k in ua])[inv_a] for i in (0, 1))
+    lo_b, hi_b = (np.array([clouds_b[k].bounds[i] for k in ub])[inv_b] for i in (0, 1))
+    to_b = np.linalg.norm(np.maximum(np.maximum(lo_b - ca, ca - hi_b), 0.0), axis=1)
+    to_a = np.linalg.norm(np.maximum(np.maximum(lo_a - cb, cb - hi_a), 0.0), axis=1)
+    return 0.5 * (to_b + to_a)
+
+
 class SampledCloud:
     """A point cloud's bounded sample (``chamfer_samples`` points) and its
     KD-tree, built once and reused for every pair the cloud takes part in."""
 
-    __slots__ = ("points", "_tree", "_bounds")
+    __slots__ = ("points", "_tree", "_bounds", "_centroid")
 
     def __init__(self, points: np.ndarray, samples: int):
         self.points = subsample(points, samples)
         self._tree: cKDTree | None = None
         self._bounds: tuple[np.ndarray, np.ndarray] | None = None
+        self._centroid: np.ndarray | None = None
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -124,6 +145,13 @@ class SampledCloud:
         if self._bounds is None:
             self._bounds = (self.points.min(axis=0), self.points.max(axis=0))
         return self._bounds
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """The sample's mean point (cached)."""
+        if self._centroid is None:
+            self._centroid = self.points.mean(axis=0)
+        return self._centroid
 
     def chamfer_lower_bound(self, other: "SampledCloud") -> float:
         """:func:`chamfer_lower_bound` of the two samples."""
