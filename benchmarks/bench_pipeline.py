@@ -32,7 +32,8 @@ of this script:
 with this tree's runs (same machine, same minutes), for before/after figures;
 ``--sequential`` runs every mode also with the front end in the main
 process (``egograph run --sequential``: no worker process, the reader thread
-only).
+only). ``--repeat N`` runs each of them N times, alternating, and reports
+the median of each timing (every run's CPU times are kept in the JSON).
 
 On a machine shared with other jobs wall time is noisy; the CPU columns are
 the steadier figure (with one busy core they are the wall time an idle
@@ -159,6 +160,27 @@ def run_mode(seq: Path, mode: str, frames: int, out: Path, config: Path, tree: P
     return r
 
 
+_MEDIAN_KEYS = ("wall_s", "cpu_s", "main_cpu_s", "worker_cpu_s", "first_frame_s", "peak_rss_mb", "worker_peak_rss_mb",
+                "run_wall_s")
+
+
+def median_run(runs: list[dict]) -> dict:
+    """One mode's repeated runs as one: the median of each timing (and of each
+    stage's ms), the rest from the first run; ``repeats`` keeps every run's CPU
+    and wall times."""
+    import statistics
+
+    out = dict(runs[0])
+    for k in _MEDIAN_KEYS:
+        vals = [r[k] for r in runs if r.get(k) is not None]
+        if vals:
+            out[k] = statistics.median(vals)
+    out["timings_ms"] = {s: statistics.median(r["timings_ms"][s] for r in runs if s in r["timings_ms"])
+                         for s in runs[0]["timings_ms"]}
+    out["repeats"] = [{k: r.get(k) for k in ("main_cpu_s", "worker_cpu_s", "cpu_s", "wall_s")} for r in runs]
+    return out
+
+
 def help_time() -> float:
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "egograph.cli", "--help"], capture_output=True, check=True, cwd=REPO,
@@ -206,6 +228,10 @@ def report(name: str, floor: dict, runs: dict[str, dict]) -> str:
         ("  main process CPU s", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"])) for m in modes]),
         ("  x I/O floor (main CPU)", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"]) / floor["cpu_s"], 1) for m in modes]),
         ("  front-end worker CPU s", [f(runs[m].get("worker_cpu_s", 0.0)) for m in modes]),
+        ("  busier process x I/O floor (CPU)", [f(max(runs[m].get("main_cpu_s", runs[m]["cpu_s"]),
+                                                      runs[m].get("worker_cpu_s", 0.0)) / floor["cpu_s"], 1) for m in modes]),
+        ("  main CPU s of each run", [" ".join(f"{r['main_cpu_s']:.1f}" for r in runs[m].get("repeats", [runs[m]]))
+                                      for m in modes]),
         ("frames/s end to end", [f(runs[m]["frames"] / runs[m]["wall_s"], 1) for m in modes]),
         ("frames/s by CPU time", [f(runs[m]["frames"] / runs[m]["cpu_s"], 1) for m in modes]),
         ("first frame s", [f(runs[m]["first_frame_s"]) for m in modes]),
@@ -256,6 +282,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--sequential", action="store_true",
                    help="also run each mode with the front end in the main process (egograph run --sequential; "
                         "columns MODE@seq)")
+    p.add_argument("--repeat", type=int, default=1, metavar="N",
+                   help="run each mode (and its baseline) N times, alternating, and report the medians")
     p.add_argument("--keep-runs", type=Path, default=None, metavar="DIR",
                    help="keep the run folders under DIR (default: a temporary folder, removed)")
     args = p.parse_args(argv)
@@ -278,15 +306,17 @@ def main(argv: list[str] | None = None) -> int:
             seq = prepare_sequence(spec, args.cache)
             name = spec.cache_key()
             floor = io_floor(seq, args.frames, mask_dir)
-            runs = {}
+            reps: dict[str, list[dict]] = {}
             for m in args.modes:
-                if args.baseline is not None:
-                    runs[f"{m}@base"] = run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}-base", args.config,
-                                                 args.baseline.resolve())
-                if args.sequential:
-                    runs[f"{m}@seq"] = run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}-seq", args.config,
-                                                sequential=True)
-                runs[m] = run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}", args.config)
+                for _ in range(args.repeat):  # base, seq, this tree, base, seq, ...: the same minutes for each
+                    if args.baseline is not None:
+                        reps.setdefault(f"{m}@base", []).append(run_mode(
+                            seq, m, args.frames, Path(tmp) / f"{name}-{m}-base", args.config, args.baseline.resolve()))
+                    if args.sequential:
+                        reps.setdefault(f"{m}@seq", []).append(run_mode(
+                            seq, m, args.frames, Path(tmp) / f"{name}-{m}-seq", args.config, sequential=True))
+                    reps.setdefault(m, []).append(run_mode(seq, m, args.frames, Path(tmp) / f"{name}-{m}", args.config))
+            runs = {k: median_run(v) for k, v in reps.items()}
             out["sequences"][name] = {"io_floor": floor, "runs": runs}
             texts.append(report(name, floor, runs))
             print("\n" + texts[-1], flush=True)
