@@ -109,10 +109,11 @@ def chamfer_lower_bounds(clouds_a: list["SampledCloud"], clouds_b: list["Sampled
 
 def centroid_box_bounds(clouds_a: list["SampledCloud"], clouds_b: list["SampledCloud"], ia: np.ndarray,
                         ib: np.ndarray) -> np.ndarray:
-    """A cheaper, weaker :func:`chamfer_lower_bounds`: the distance to a box is
-    a convex function, so a sample's mean distance to the other's box is at
-    least its centroid's distance to it (Jensen's inequality); O(1) a pair
-    once each sample's centroid is known, where the box bound is O(samples)."""
+    """A cheaper, weaker :func:`chamfer_lower_bounds` (of Eq. 4's Chamfer
+    term): the distance to a box is a convex function, so a sample's mean
+    distance to the other's box is at least its centroid's distance to it
+    (Jensen's inequality); O(1) a pair once each sample's centroid is known,
+    where the box bound is O(samples)."""
     ia, ib = np.asarray(ia, dtype=np.intp), np.asarray(ib, dtype=np.intp)
     if len(ia) == 0:
         return np.zeros(0)
