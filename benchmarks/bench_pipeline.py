@@ -228,8 +228,7 @@ def report(name: str, floor: dict, runs: dict[str, dict]) -> str:
         ("  main process CPU s", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"])) for m in modes]),
         ("  x I/O floor (main CPU)", [f(runs[m].get("main_cpu_s", runs[m]["cpu_s"]) / floor["cpu_s"], 1) for m in modes]),
         ("  front-end worker CPU s", [f(runs[m].get("worker_cpu_s", 0.0)) for m in modes]),
-        ("  busier process x I/O floor (CPU)", [f(max(runs[m].get("main_cpu_s", runs[m]["cpu_s"]),
-                                                      runs[m].get("worker_cpu_s", 0.0)) / floor["cpu_s"], 1) for m in modes]),
+        ("  busier process x I/O floor (CPU)", [f(_busier(runs[m]) / floor["cpu_s"], 1) for m in modes]),
         ("  main CPU s of each run", [" ".join(f"{r['main_cpu_s']:.1f}" for r in runs[m].get("repeats", [runs[m]]))
                                       for m in modes]),
         ("frames/s end to end", [f(runs[m]["frames"] / runs[m]["wall_s"], 1) for m in modes]),
@@ -251,6 +250,11 @@ def report(name: str, floor: dict, runs: dict[str, dict]) -> str:
     head = (f"{name}: I/O floor {n} frames {floor['wall_s']:.2f} s wall ({1e3 * floor['wall_s'] / n:.1f} ms/frame), "
             f"{floor['cpu_s']:.2f} s CPU ({1e3 * floor['cpu_s'] / n:.1f} ms/frame)")
     return head + "\n" + _table(rows, modes)
+
+
+def _busier(run: dict) -> float:
+    """The CPU seconds of the busier process of a run (main or front-end worker)."""
+    return max(run.get("main_cpu_s", run["cpu_s"]), run.get("worker_cpu_s", 0.0))
 
 
 def _pct(gate: dict, num: str, den: str) -> str:
