@@ -106,9 +106,18 @@ def depth_support(
     the object is wide and outside the spread of its own surface, while a box
     seen face-on (MAD ~ 0) keeps its receding top. A robust (RANSAC-like, in
     one dimension) support test; ``mads <= 0`` keeps every point."""
+    return _depth_support(z, noise_k, mads, floor_m, lateral)[0]
+
+
+def _depth_support(
+    z: np.ndarray, noise_k: float, mads: float, floor_m: float, lateral: np.ndarray | None = None
+) -> tuple[np.ndarray, float | None]:
+    """:func:`depth_support` and the median of ``z`` it computed (``None``
+    where it computed none), which :func:`lift_masks` reuses for a mask
+    whose every point is kept (the same array, so the same median)."""
     z = np.asarray(z, dtype=np.float64)
     if mads <= 0 or len(z) < 8:
-        return np.ones(len(z), dtype=bool)
+        return np.ones(len(z), dtype=bool), None
     med = float(np.median(z))
     dev = np.abs(z - med)
     scale = 1.4826 * float(np.median(dev))
@@ -116,7 +125,7 @@ def depth_support(
     if lateral is not None and len(lateral) == len(z):
         lo, hi = np.percentile(np.asarray(lateral, dtype=np.float64), [5.0, 95.0], axis=0)
         tol = max(tol, float(np.max(hi - lo)))
-    return dev <= tol
+    return dev <= tol, med
 
 
 def _voxel_keys(points: np.ndarray, groups: np.ndarray, voxel_size: float) -> tuple[np.ndarray, int]:
@@ -240,9 +249,9 @@ def lift_masks(
         pts = pts[even_subsample(len(pts), cfg.max_points_per_detection)]
         z = pts @ T_cw[2, :3] + T_cw[2, 3]  # camera-frame depth of the kept points
         xy = pts @ T_cw[:2, :3].T + T_cw[:2, 3] if cfg.depth_support_mads > 0 and len(pts) >= 8 else None
-        keep = depth_support(z, cfg.depth_noise_k, cfg.depth_support_mads, cfg.depth_support_floor_m, xy)
+        keep, med = _depth_support(z, cfg.depth_noise_k, cfg.depth_support_mads, cfg.depth_support_floor_m, xy)
         if not keep.all():
-            pts, z = pts[keep], z[keep]
+            pts, z, med = pts[keep], z[keep], None
         w = 1.0 / np.maximum(depth_sigma(z, cfg.depth_noise_k), 1e-3) ** 2 if cfg.depth_noise_k > 0 else None
         box = box_pca(pts, cfg.outlier_quantile, cfg.min_extent_m, weights=w)
         out.append(
@@ -252,7 +261,7 @@ def lift_masks(
                 points=pts,
                 box=box,
                 num_pixels_lifted=int(n_lifted[k + 1]),
-                median_depth=float(np.median(z)),
+                median_depth=float(np.median(z)) if med is None else med,
             )
         )
     return out

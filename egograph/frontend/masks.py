@@ -65,18 +65,27 @@ def compact_labels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     where ``mask == ids[k]``; ids ascending. Small non-negative ids use a
     lookup table (O(pixels)); large ids fall back to ``np.unique``.
     """
+    labels, ids, _ = _compact_counted(mask)
+    return labels, ids
+
+
+def _compact_counted(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`compact_labels` plus, on its lookup-table path, the pixel count
+    of every raw id ``0..max`` (``np.bincount`` of the image, which that path
+    computes anyway); ``None`` on the ``np.unique`` path."""
     m = np.asarray(mask)
     if m.size == 0:
-        return np.zeros(m.shape, np.int32), np.zeros(0, np.int64)
+        return np.zeros(m.shape, np.int32), np.zeros(0, np.int64), None
     mx = int(m.max())
     mn = int(m.min())
     if mn >= 0 and mx < max(4 * m.size, 1 << 16):
-        present = np.bincount(m.ravel(), minlength=mx + 1) > 0
+        per_id = np.bincount(m.ravel(), minlength=mx + 1)
+        present = per_id > 0
         present[0] = False
         ids = np.flatnonzero(present).astype(np.int64)
         lut = np.zeros(mx + 1, np.int32)
         lut[ids] = np.arange(1, len(ids) + 1, dtype=np.int32)
-        return lut[m], ids
+        return lut[m], ids, per_id
     if mn < 0:
         raise ValueError("compact_labels: ids must be non-negative")
     uniq, inv = np.unique(m, return_inverse=True)  # ascending: 0 (if present) first
@@ -84,7 +93,7 @@ def compact_labels(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if uniq[0] != 0:
         lab += 1
     ids = uniq[uniq != 0].astype(np.int64)
-    return lab, ids
+    return lab, ids, None
 
 
 def bboxes_from_labels(labels: np.ndarray, num: int) -> np.ndarray:
@@ -132,27 +141,39 @@ def filter_masks(
     hand_mask: np.ndarray | None = None,
     frame: int | None = None,
     path=None,
+    fast_counts: bool = True,
 ) -> MaskFilterResult:
     """Apply the mask-filter rules of :mod:`egograph.frontend.masks` to one
     frame's id image ``mask`` (H, W), metric z-depth ``depth`` (H, W) and
     optional ``hand_mask`` (H, W, nonzero = hand).
 
     Bad input raises :class:`~egograph.errors.InputError` naming ``path`` and
-    ``frame``.
+    ``frame``. ``fast_counts=False`` counts the pixels of each mask from the
+    compacted labels (the plain way, for tests: the same integers).
     """
     mask = np.asarray(mask) if mask is not None else None
     depth = np.asarray(depth) if depth is not None else None
     hand_mask = None if hand_mask is None else np.asarray(hand_mask)
     W, H = _check_inputs(mask, depth, hand_mask, frame, path)
 
-    labels, ids = compact_labels(mask)
+    labels, ids, per_id = _compact_counted(mask)
+    hand = None
     if cfg.ignore_hand_pixels and hand_mask is not None:
-        labels = np.where(hand_mask != 0, 0, labels).astype(np.int32)
+        hand = hand_mask != 0
+        labels = np.where(hand, 0, labels).astype(np.int32, copy=False)
     M = len(ids)
     vd = valid_depth_image(depth, cfg.min_depth_m, cfg.max_depth_m)
-    flat = labels.ravel()
-    count = np.bincount(flat, minlength=M + 1)[1:]
-    vcount = np.bincount(labels[vd], minlength=M + 1)[1:].astype(np.int64)
+    if per_id is None or not fast_counts:
+        count = np.bincount(labels.ravel(), minlength=M + 1)[1:]
+        vcount = np.bincount(labels[vd], minlength=M + 1)[1:].astype(np.int64)
+    else:  # the same integers from the raw ids' counts, minus the (few) hand and invalid-depth pixels
+        count = per_id[ids]
+        if hand is not None:
+            count = count - np.bincount(mask[hand], minlength=len(per_id))[ids]
+            drop = ~vd & ~hand
+        else:
+            drop = ~vd
+        vcount = (count - np.bincount(mask[drop], minlength=len(per_id))[ids]).astype(np.int64)
     bbox = bboxes_from_labels(labels, M)
     border = touches_border(bbox, W, H, cfg.border_margin_px) & (count > 0)
 

@@ -69,6 +69,7 @@ class LKTracker:
         self.zero_motion = zero_motion
         self.compete_ratio = float(compete_ratio)
         self._criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
+        self.fb_subset = True  # False: the backward pass over every point (the same answer; for tests)
 
     def _lk(self, a: np.ndarray, b: np.ndarray, p: np.ndarray, init: np.ndarray | None = None):
         flags = 0
@@ -118,12 +119,22 @@ class LKTracker:
 
     def _fb(self, a: np.ndarray, b: np.ndarray, p0: np.ndarray, init: np.ndarray | None):
         p1, st1, err = self._lk(a, b, p0, init)
-        # the backward pass starts from the reverse of the guessed motion, never from the answer
-        p0b, st2, _ = self._lk(b, a, p1, None if init is None else p1 - (init - p0))
-        fb = np.linalg.norm(p0b - p0, axis=1)
         h, w = b.shape[:2]
         inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-        ok = st1 & st2 & (fb <= self.fb_threshold_px) & inside & np.all(np.isfinite(p1), axis=1)
+        ok = st1 & inside & np.all(np.isfinite(p1), axis=1)
+        # The backward pass runs only on the points the forward pass kept (often ~10 % of them on
+        # flat synthetic textures): LK tracks each point on its own (the same bits for a point
+        # whatever the others), so this is the check over every point, minus the work whose
+        # answer could not change ``ok``. It starts from the reverse of the guessed motion, never
+        # from the answer.
+        sub = np.flatnonzero(ok) if self.fb_subset else np.arange(len(p0))
+        if len(sub):
+            back = None if init is None else p1[sub] - (init[sub] - p0[sub])
+            p0b, st2, _ = self._lk(b, a, p1[sub], back)
+            fb = np.linalg.norm(p0b - p0[sub], axis=1)
+            ok_sub = ok[sub] & st2 & (fb <= self.fb_threshold_px)
+            ok = np.zeros(len(p0), bool)
+            ok[sub] = ok_sub
         return p1, ok, err
 
     def track(
