@@ -69,12 +69,10 @@ def test_association_is_the_same_without_the_centroid_bound(monkeypatch):
     """The centroid bound only spares the box bound its work: with it replaced by
     0 (no pruning) every match, cost and counter is the same; and it prunes here."""
     import numpy as np
-    from scipy.spatial.transform import Rotation
 
     import egograph.tracking.association as A
     from egograph.config import AssociationConfig
-    from egograph.tracking.chamfer import SampledCloud
-    from egograph.types import OrientedBox
+    from tests.tracking_builders import random_object_pairs
 
     rng = np.random.default_rng(6)
     cfg = AssociationConfig(gate_center_m=0.5)
@@ -82,17 +80,7 @@ def test_association_is_the_same_without_the_centroid_bound(monkeypatch):
     real_box = A.chamfer_lower_bounds
     monkeypatch.setattr(A, "chamfer_lower_bounds", lambda ca, cb, ia, ib: sizes.append(len(ia)) or real_box(ca, cb, ia, ib))
     for trial in range(6):
-        objs_t, objs_d = [], []
-        for k in range(30):
-            c = rng.uniform(-1.5, 1.5, 3)
-            e = rng.uniform(0.05, 0.6, 3)
-            R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
-            pts = c + (rng.uniform(-0.5, 0.5, (150, 3)) * e) @ R.T
-            emb = rng.normal(size=8)
-            objs_t.append((OrientedBox(c, R, e), SampledCloud(pts, 64), emb))
-            jit = rng.normal(scale=0.05, size=3)
-            objs_d.append((OrientedBox(c + jit, R, e * rng.uniform(0.8, 1.2, 3)),
-                           SampledCloud(pts[::2] + jit, 64), emb + rng.normal(scale=0.5, size=8)))
+        objs_t, objs_d = random_object_pairs(rng, 30, 150)
 
         def pack(objs):
             return A.ObjectSet.build([o[0] for o in objs], [o[1] for o in objs], [o[2] for o in objs])

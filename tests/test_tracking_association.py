@@ -193,23 +193,13 @@ def test_associate_with_all_its_bounds_equals_brute_force():
     """The gates (centre, IoU upper bound, Chamfer ball and box bounds) only skip
     pairs that cannot be matched: the matches and their costs are those of the
     exhaustive evaluation of Eq. 4, and the box bound does drop pairs here."""
-    from scipy.spatial.transform import Rotation
+    from tests.tracking_builders import random_object_pairs
 
     rng = np.random.default_rng(5)
     cfg = AssociationConfig(gate_center_m=0.5)
     bounded = 0
     for trial in range(8):
-        objs_t, objs_d = [], []
-        for k in range(25):
-            c = rng.uniform(-1.5, 1.5, 3)
-            e = rng.uniform(0.05, 0.6, 3)
-            R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
-            pts = c + (rng.uniform(-0.5, 0.5, (120, 3)) * e) @ R.T
-            emb = rng.normal(size=8)
-            objs_t.append((OrientedBox(c, R, e), SampledCloud(pts, 64), emb))
-            jit = rng.normal(scale=0.05, size=3)
-            objs_d.append((OrientedBox(c + jit, R, e * rng.uniform(0.8, 1.2, 3)),
-                           SampledCloud(pts[::2] + jit, 64), emb + rng.normal(scale=0.5, size=8)))
+        objs_t, objs_d = random_object_pairs(rng, 25, 120)
         T, D = _set(objs_t), _set(objs_d[:18])
         r = associate(T, D, cfg)
         m, c = _brute_force(T, D, cfg)

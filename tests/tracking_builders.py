@@ -40,3 +40,26 @@ def frame(i, cam=(0.0, 0.0, -2.0)):
     T = np.eye(4)
     T[:3, 3] = cam
     return Frame(i, 1000 * i, np.zeros((2, 2, 3), np.uint8), T, K)
+
+
+def random_object_pairs(rng, n: int, n_points: int):
+    """``n`` random oriented objects ``(box, SampledCloud, embedding)`` and, for each,
+    a detection of it: the box jittered by 5 cm with sides within +-20 %, every other
+    point, a noisy embedding. For the association tests' scenes."""
+    from scipy.spatial.transform import Rotation
+
+    from egograph.tracking.chamfer import SampledCloud
+    from egograph.types import OrientedBox
+
+    objs_t, objs_d = [], []
+    for _ in range(n):
+        c = rng.uniform(-1.5, 1.5, 3)
+        e = rng.uniform(0.05, 0.6, 3)
+        R = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
+        P = c + (rng.uniform(-0.5, 0.5, (n_points, 3)) * e) @ R.T
+        emb = rng.normal(size=8)
+        objs_t.append((OrientedBox(c, R, e), SampledCloud(P, 64), emb))
+        jit = rng.normal(scale=0.05, size=3)
+        objs_d.append((OrientedBox(c + jit, R, e * rng.uniform(0.8, 1.2, 3)),
+                       SampledCloud(P[::2] + jit, 64), emb + rng.normal(scale=0.5, size=8)))
+    return objs_t, objs_d
