@@ -13,12 +13,12 @@ input trajectory and reports evo's APE (translation RMSE) before/after.
 
 On a real run's tracker output (``--sequence``): one ``egograph run`` in
 ``online`` mode records the ``FrameResult`` s its back end receives (front end
-and tracker included, cached in a pickle), then each mode replays them in its
+and tracker included, cached as a data-only blob), then each mode replays them in its
 own process: median/p95 wall and CPU ms per ``update``, ``finalize``
 seconds, and the camera ATE against ``gt/poses.txt`` where there is one.
 
     python benchmarks/bench_backend.py --sequence /tmp/apartment --frames 300
-    python benchmarks/bench_backend.py --sequence SEQ --cache results.pkl --set backend.trajectory_preset=tum
+    python benchmarks/bench_backend.py --sequence SEQ --cache results.blob --set backend.trajectory_preset=tum
 
 Targets (issue 5): online <= 5 ms median / 20 ms p95 / 300 MB;
 online-slam <= 15 ms median / 30 ms p95, memory flat; offline <= 5 s per
@@ -131,11 +131,14 @@ def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto") -> di
 
 
 def record_results(seq: str, frames: int | None, cache: Path) -> int:
-    """Run the pipeline (``online``) on ``seq`` once and pickle the
-    ``FrameResult`` s handed to the back end (before its update)."""
+    """Run the pipeline (``online``) on ``seq`` once and save the
+    ``FrameResult`` s handed to the back end (before its update) as a
+    data-only blob (``egograph.reliability.state``: JSON + npz, never a pickle)."""
     import copy
-    import pickle
     import tempfile
+
+    from egograph.output.atomic import atomic_write_bytes
+    from egograph.reliability.checkpoint import data_codec
 
     import egograph.backend as backend
     from egograph.config import load_config
@@ -164,8 +167,7 @@ def record_results(seq: str, frames: int | None, cache: Path) -> int:
     finally:
         backend.make_estimator = real
     cache.parent.mkdir(parents=True, exist_ok=True)
-    with open(cache, "wb") as f:
-        pickle.dump(recorded, f)
+    atomic_write_bytes(cache, data_codec().encode(recorded))
     return len(recorded)
 
 
@@ -189,14 +191,12 @@ def _overrides(items: list[str]) -> dict:
 
 def replay_mode(mode: str, cache: Path, seq: str, overrides: dict) -> dict:
     """Replay recorded ``FrameResult`` s through ``mode``'s estimator."""
-    import pickle
-
     from egograph.backend import make_estimator
+    from egograph.reliability.checkpoint import data_codec
     from egograph.config import load_config
     from egograph.io.sequence import open_sequence
 
-    with open(cache, "rb") as f:
-        results = pickle.load(f)
+    results = data_codec().decode(Path(cache).read_bytes())
     cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "dense.toml", overrides)
     est = make_estimator(mode, cfg)
     times, cpu = [], []
@@ -227,7 +227,7 @@ def replay_mode(mode: str, cache: Path, seq: str, overrides: dict) -> dict:
 
 def main_sequence(args) -> int:
     cache = Path(args.cache) if args.cache else Path(__file__).resolve().parent / "results" / "cache" / (
-        f"backend-{Path(args.sequence).name}-f{args.frames or 'all'}.pkl")
+        f"backend-{Path(args.sequence).name}-f{args.frames or 'all'}.blob")
     if not cache.exists():
         t0 = time.perf_counter()
         n = record_results(args.sequence, args.frames, cache)
@@ -262,7 +262,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print one JSON line (used for the per-mode subprocesses)")
     ap.add_argument("--sequence", help="a sequence folder: time the back end on a real run's tracker output")
-    ap.add_argument("--cache", help="--sequence: pickle of the recorded FrameResults (made when missing)")
+    ap.add_argument("--cache", help="--sequence: data-only file of the recorded FrameResults (made when missing)")
     ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="--sequence: config override")
     ap.add_argument("--pose-source", default="auto", help="[loops] pose_source (open_loop: keyframe graph + loop closure)")
     ap.add_argument("--replay", help=argparse.SUPPRESS)

@@ -4,7 +4,7 @@
         [--cache /tmp/q/cache] [--out /tmp/q/probe] [--set association.max_cost=1.6 ...] [--breakdown online]
 
 The front end runs once per sequence (and front-end config); its detections,
-mask-filter decisions and motion flags are cached (pickle) and replayed into
+mask-filter decisions and motion flags are cached (a data-only blob, never a pickle) and replayed into
 the real ``egograph.pipeline.run_sequence`` for every method, so a tracker
 or back-end change costs only the tracker + back end. Each run is scored with
 ``egograph.eval.report.evaluate_run`` (the numbers ``egograph eval`` prints).
@@ -36,7 +36,6 @@ import argparse
 import contextlib
 import hashlib
 import json
-import pickle
 import sys
 import time
 from collections import Counter
@@ -86,16 +85,18 @@ def _cache_key(seq: Path, cfg: Config) -> str:
 
 def build_cache(seq_path: Path, cfg: Config, cache_dir: Path, pin: str = "") -> FrontEndCache:
     """The sequence's cached front-end output (built when missing). ``pin``: use
-    ``cache_dir/<sequence>-<pin>.pkl`` whatever the front-end config, so that
+    ``cache_dir/<sequence>-<pin>.blob`` whatever the front-end config, so that
     tracker comparisons run on one front-end output while its code changes."""
     from egograph.frontend.frontend import FrontEnd
     from egograph.frontend.masks import filter_masks
     from egograph.io.sequence import open_sequence
 
-    path = cache_dir / (f"{seq_path.name}-{pin}.pkl" if pin else f"{_cache_key(seq_path, cfg)}.pkl")
+    from egograph.output.atomic import atomic_write_bytes
+    from egograph.reliability.checkpoint import data_codec
+
+    path = cache_dir / (f"{seq_path.name}-{pin}.blob" if pin else f"{_cache_key(seq_path, cfg)}.blob")
     if path.is_file():
-        with path.open("rb") as f:
-            return pickle.load(f)
+        return data_codec((FrontEndCache,)).decode(path.read_bytes())
     seq = open_sequence(seq_path, mask_dir=cfg.pipeline.mask_dir)
     fe = FrontEnd(cfg, seq.intrinsics, source=seq.root)
     cache = FrontEndCache()
@@ -111,8 +112,7 @@ def build_cache(seq_path: Path, cfg: Config, cache_dir: Path, pin: str = "") -> 
         cache.frames.append((_light(f), d, dict(fe.last_timings_ms)))
     print(f"  front end {seq_path.name}: {time.perf_counter() - t0:.0f} s (cached in {path})", file=sys.stderr)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    with path.open("wb") as f:
-        pickle.dump(cache, f, protocol=pickle.HIGHEST_PROTOCOL)
+    atomic_write_bytes(path, data_codec((FrontEndCache,)).encode(cache))
     return cache
 
 
@@ -331,7 +331,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path("/tmp/egograph_probe/cache"))
     ap.add_argument("--out", type=Path, default=Path("/tmp/egograph_probe/runs"))
     ap.add_argument("--config", type=Path, default=None)
-    ap.add_argument("--pin", default="", help="front-end cache tag to reuse (cache/<sequence>-<pin>.pkl)")
+    ap.add_argument("--pin", default="", help="front-end cache tag to reuse (cache/<sequence>-<pin>.blob)")
     ap.add_argument("--set", action="append", default=[], help="section.key=value (TOML value), all methods")
     ap.add_argument("--breakdown", default="", help="method whose failures to explain ('' = the first)")
     ap.add_argument("--json", type=Path, default=None, help="write the table and breakdowns here")

@@ -117,6 +117,14 @@ def has_checkpoint(out: str | Path) -> bool:
 # --------------------------------------------------------------------------- the data-only codec
 
 
+def data_codec(extra: tuple[type, ...] = ()) -> Codec:
+    """:func:`codec`'s classes plus ``extra`` (plain-data classes of a caller,
+    e.g. a benchmark's cache record): files written with it are read back as
+    data only, never unpickled."""
+    base = codec()
+    return Codec([*base.by_name.values(), *extra], caches={c: tuple(v) for c, v in base.caches.items()})
+
+
 @lru_cache(maxsize=1)
 def codec() -> Codec:
     """The classes a checkpoint may hold: the state of the front ends,
