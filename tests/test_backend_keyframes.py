@@ -121,3 +121,22 @@ def test_the_final_trajectory_interpolates_the_keyframe_corrections():
     s = (est.walked[t] - est.walked[a]) / (est.walked[b] - est.walked[a])
     np.testing.assert_allclose(C[:3, 3], Ca[:3, 3] + s * (Cb[:3, 3] - Ca[:3, 3]), atol=2e-3)
     assert np.isfinite(fin.cameras).all()
+
+
+def test_a_moving_object_gets_a_node_per_keyframe_not_per_frame():
+    """A carried object's node tells nothing about the cameras: in the keyframe graph it gets one
+    per keyframe it is seen moving in (per-frame nodes piled up in iSAM2: 5,818 keys for 300
+    keyframes on bench_backend's 3000 frames), and it still ends where it was put down."""
+    pb = make_problem(n_frames=200, n_static=15, n_moving=2, obs_per_frame=8, seed=4, move_frames=80)
+    est = KeyframeSlamEstimator(open_loop_cfg())
+    moving_frames = {r.frame_index for r in pb.results for o in r.observations if o.moving}
+    assert len(moving_frames) > 40
+    fin = feed(est, pb.results)
+    import gtsam
+
+    nodes = [k for k in est.layer.poses if chr(gtsam.Symbol(k).chr()) == "o"]
+    kf_moving = moving_frames & set(est.kf_frames)
+    assert 0 < len(nodes) <= len(pb.moving_ids) * len(kf_moving) < len(moving_frames)
+    for j in pb.moving_ids:  # put down where it ends
+        err = fin.objects[j].T_world_object[:3, 3] - pb.T_world_object_true[j][-1][:3, 3]
+        assert np.linalg.norm(err) < 0.1

@@ -304,6 +304,10 @@ class KeyframeSlamEstimator(KeyframeMemory):
                 obs.append(replace(o, T_camera_object=rel @ Z, sigma_t=st, sigma_r=sr))
             seen = replace(result, observations=obs)
         T_kf = self.kf_est[k]
+        if not new_kf and seen.observations and any(o.moving for o in seen.observations):
+            # a moving object's node tells nothing about the cameras: one per keyframe is enough, and
+            # per-frame nodes would pile up in iSAM2 (variables are never removed)
+            seen = replace(seen, observations=[o for o in seen.observations if not o.moving])
         up = self.layer.add_frame(seen, None, None, T_world_camera=T_kf)
         if up.retired:
             self._retire(t, up.retired)
