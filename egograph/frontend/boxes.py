@@ -58,21 +58,17 @@ def _order_stats(x: np.ndarray, ranks: tuple[int, int, int, int]) -> np.ndarray:
     out = np.empty(4)
     k = min(int(1.5 * m * (lo1 + 1) / n) + 4, m - 1)  # 1.5 times the tail's share of the sample, plus 4
     sub = x[np.flatnonzero(x <= s[k])]
-    if len(sub) > lo1:
-        part = np.partition(sub, (lo, lo1))
-        out[0], out[1] = part[lo], part[lo1]
-    else:
-        part = np.partition(x, (lo, lo1))
-        out[0], out[1] = part[lo], part[lo1]
+    if len(sub) <= lo1:  # the cut holds too few values: the whole column
+        sub = x
+    part = np.partition(sub, (lo, lo1))
+    out[0], out[1] = part[lo], part[lo1]
     k = max(m - 1 - int(1.5 * m * (n - hi) / n) - 4, 0)
     sub = x[np.flatnonzero(x >= s[k])]
     skip = n - len(sub)  # values below the cut: the ranks within ``sub`` are that much lower
-    if hi >= skip:
-        part = np.partition(sub, (hi - skip, hi1 - skip))
-        out[2], out[3] = part[hi - skip], part[hi1 - skip]
-    else:
-        part = np.partition(x, (hi, hi1))
-        out[2], out[3] = part[hi], part[hi1]
+    if hi < skip:
+        sub, skip = x, 0
+    part = np.partition(sub, (hi - skip, hi1 - skip))
+    out[2], out[3] = part[hi - skip], part[hi1 - skip]
     return out
 
 
@@ -146,12 +142,18 @@ def box_pca_sphere(points: np.ndarray, outlier_quantile: float = 0.02,
     over P (a track's box, centroid and radius at each update, Eq. 5)."""
     P = np.asarray(points, dtype=np.float64)
     if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0 or not np.isfinite(P).all():
-        box = box_pca(P, outlier_quantile, min_extent)
-        m = P.mean(axis=0)
-        return box, m, float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
+        return (box_pca(P, outlier_quantile, min_extent), *bounding_sphere(P))
     box, mean, X = _fit(P, None, outlier_quantile, min_extent)
     S = X * X
     return box, mean, float(np.sqrt(np.max(S[:, 0] + S[:, 1] + S[:, 2])))  # = np.sum(S, axis=1), same order
+
+
+def bounding_sphere(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(P.mean(axis=0), max_k |p_k - mean|)``: the sphere about the points'
+    mean that holds every one of them."""
+    P = np.asarray(points, dtype=np.float64)
+    m = P.mean(axis=0)
+    return m, float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
 
 
 def canonicalize_box(box: OrientedBox, R_ref: np.ndarray) -> OrientedBox:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from egograph.frontend.boxes import box_pca, box_pca_sphere, canonicalize_box, gravity_aligned_canonical
+from egograph.frontend.boxes import (box_pca, box_pca_sphere, bounding_sphere, canonicalize_box,
+                                     gravity_aligned_canonical)
 from egograph.observations import Detection, Merge, ObjectEstimate, TrackState, TrackSummary
 from egograph.tracking.chamfer import SampledCloud
 from egograph.tracking.frameset import FrameSet
@@ -118,8 +119,7 @@ class Track:
             box, m, self.radius = box_pca_sphere(P, self.outlier_quantile, self.min_extent)
         else:
             box = box_pca(S, self.outlier_quantile, self.min_extent)
-            m = P.mean(axis=0)
-            self.radius = float(np.sqrt(np.max(np.sum((P - m) ** 2, axis=1))))
+            m, self.radius = bounding_sphere(P)
         self.centroid = m
         self.pca_box = canonicalize_box(box, self.R_ref)
         self.R_ref = self.pca_box.rotation
