@@ -120,7 +120,7 @@ class ObjectSet:
         self.cloud_centroids = np.zeros((n, 3))
         self.cloud_radii = np.zeros(n)
         for k, c in enumerate(self.clouds):
-            m = c.points.mean(axis=0)
+            m = c.centroid  # cached on the cloud (the Chamfer centroid bound reads it too)
             self.cloud_centroids[k] = m
             self.cloud_radii[k] = np.sqrt(np.max(np.sum((c.points - m) ** 2, axis=1)))
 
