@@ -8,7 +8,9 @@
    (``second_pass_extent_ratio``) and appearance
    (``second_pass_min_similarity``) are a duplicate that only shows in
    hindsight: they get a loop factor (:meth:`ObjectLayer.link`) and the
-   tracker is told to fold them (``take_relabels``);
+   tracker is told to fold them (``take_relabels``); with ``second_pass_fold``
+   also landmarks the smoothed map puts at one place and fragments inside
+   another landmark's box (:mod:`egograph.backend.hindsight`);
 2. one batch solve of every factor with ``gtsam.GncLMOptimizer`` and the
    truncated-least-squares loss (``offline_gnc``): the loop closures are the
    only factors GNC may reject (every other factor is a known inlier); a
@@ -27,9 +29,9 @@ import time
 
 import gtsam
 import numpy as np
-from scipy.spatial import cKDTree
 
 from egograph.backend.base import FinalEstimate
+from egograph.backend.hindsight import fold_pairs, hindsight_pairs
 from egograph.backend.keyframes import KeyframeSlamEstimator
 from egograph.backend.layer import LayerUpdate
 from egograph.backend.offline import offline_stats, per_frame_estimates
@@ -39,36 +41,6 @@ from egograph.observations import FrameResult, ObjectEstimate
 from factors.records import FactorRecord, NoiseCache, to_factor
 
 log = logging.getLogger("egograph.backend")
-
-
-def hindsight_pairs(pos: np.ndarray, ext: np.ndarray, emb: list, spans: np.ndarray, radius: float,
-                    min_sim: float, min_ratio: float) -> list[tuple[int, int]]:
-    """Index pairs ``(a, b)`` (``a`` older) of landmarks that are one object
-    seen twice: closer than ``radius``, time spans ``(first, last)`` disjoint,
-    sorted extents within ``min_ratio`` per axis, embeddings (both present)
-    with cosine ``>= min_sim``. Greedy by distance, each landmark once."""
-    if len(pos) < 2:
-        return []
-    pairs = np.array(sorted(cKDTree(pos).query_pairs(radius)), dtype=np.intp).reshape(-1, 2)
-    if not len(pairs):
-        return []
-    a, b = pairs[:, 0], pairs[:, 1]
-    disjoint = (spans[a, 1] < spans[b, 0]) | (spans[b, 1] < spans[a, 0])
-    e = np.maximum(np.sort(ext, axis=1), 0.05)
-    ratio = (np.minimum(e[a], e[b]) / np.maximum(e[a], e[b])).min(axis=1)
-    sim = np.array([float(emb[i] @ emb[j]) if emb[i] is not None and emb[j] is not None else -1.0
-                    for i, j in zip(a, b)])
-    ok = disjoint & (ratio >= min_ratio) & (sim >= min_sim)
-    d = np.linalg.norm(pos[a] - pos[b], axis=1)
-    used: set[int] = set()
-    out = []
-    for k in np.flatnonzero(ok)[np.argsort(d[ok], kind="stable")]:
-        i, j = int(a[k]), int(b[k])
-        if i in used or j in used:
-            continue
-        used.update((i, j))
-        out.append((i, j) if spans[i, 0] <= spans[j, 0] else (j, i))
-    return out
 
 
 class LoopClosedOfflineEstimator:
@@ -118,16 +90,34 @@ class LoopClosedOfflineEstimator:
         spans = np.array([[live.closer.seen[j].first, live.closer.seen[j].last] for j in js])
         up = LayerUpdate()
         s = np.array([L.loop_sigma_r] * 3 + [L.loop_sigma_t] * 3)
-        for a, b in hindsight_pairs(pos, ext, emb, spans, L.second_pass_radius_m, L.second_pass_min_similarity,
-                                    L.second_pass_extent_ratio):
+        found = [(a, b, s) for a, b in hindsight_pairs(pos, ext, emb, spans, L.second_pass_radius_m,
+                                                          L.second_pass_min_similarity, L.second_pass_extent_ratio)]
+        if L.second_pass_fold:
+            used = {i for a, b, _ in found for i in (a, b)}
+            rot = np.stack([live.isam.calculateEstimatePose3(layer.tracks[j].key).rotation().matrix() for j in js])
+            n_obs = np.array([live.closer.seen[j].n for j in js])
+            for a, b, kind in fold_pairs(pos, rot, ext, emb, n_obs, L.second_pass_colocated_per_size,
+                                         L.second_pass_colocated_floor_m, L.second_pass_colocated_max_m,
+                                         L.second_pass_colocated_min_similarity,
+                                         L.second_pass_fragment_max_observations,
+                                         L.second_pass_fragment_min_similarity):
+                if a in used or b in used:
+                    continue
+                # a fragment's centre is anywhere in the kept box: a loose link
+                st = L.loop_sigma_t if kind == "co-located" else max(
+                    L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(ext[a].max()))
+                found.append((a, b, np.array([L.loop_sigma_r] * 3 + [st] * 3)))
+                used.update((a, b))
+        n0 = len(self.hindsight)
+        for a, b, sig in found:
             ja, jb = js[a], js[b]
-            if layer.link(ja, jb, t, up, s, kind="loop"):
+            if layer.link(ja, jb, t, up, sig, kind="loop"):
                 self.hindsight.append((ja, jb))
                 ca = live._correction(np.array([spans[a, 1]]))[0]
                 cb = live._correction(np.array([spans[b, 1]]))[0]
                 self._relabels.append((ja, jb, invert_pose(ca) @ cb))
-        if self.hindsight:
-            log.info("offline second pass: %d duplicates fused in hindsight", len(self.hindsight))
+        if len(self.hindsight) > n0:
+            log.info("offline second pass: %d duplicates fused in hindsight", len(self.hindsight) - n0)
         return up.records
 
     def finalize(self) -> FinalEstimate:
