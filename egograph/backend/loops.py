@@ -149,7 +149,8 @@ class LoopCloser:
         try:
             T_wc = est.camera_pose(t)
             G = T_wc @ np.linalg.inv(est.inputs[t])  # the graph's world from the input's at t
-            found = self.find(t, est.layer, T_wc, est.marginal(est.keys.camera(int(est.kf_of[t]))), est.marginal,
+            K = est.keys.camera(int(est.kf_of[t]))
+            found = self.find(t, est.layer, T_wc, lambda: est.marginal(K), est.marginal,
                               lambda f: float(est.walked[f]), G)
             return self.link(t, found, est.layer, up)
         finally:
@@ -188,7 +189,7 @@ class LoopCloser:
             c = None  # another pair of the same closure was accepted already
         return bool(self.link(cand.frame, [(c, cand.pairs, None)], layer, up, correction=cand.correction))
 
-    def find(self, t: int, layer, T_wc: np.ndarray, cov_cam: np.ndarray | None, marginal, walked,
+    def find(self, t: int, layer, T_wc: np.ndarray, cov_cam, marginal, walked,
              input_to_graph: np.ndarray | None = None) -> list:
         """Queries and out-of-view landmarks of ``layer`` at frame ``t``,
         re-identification hypotheses and PCM: the accepted ``(closure, pairs,
@@ -196,7 +197,10 @@ class LoopCloser:
         correction maps the graph's current world onto the map; PCM gets it
         composed with ``input_to_graph`` (``X(t) X̂_t^-1``), the correction of
         the input (drifting) world at t, so closures found before and after
-        an accepted one (which moved the graph) are compared in one frame."""
+        an accepted one (which moved the graph) are compared in one frame.
+        ``cov_cam``: the camera's 6x6 marginal, or a function returning it
+        (called only when there are both queries and candidates: a marginal
+        of the keyframe graph costs tens of milliseconds)."""
         from egograph.backend import reid
 
         L = self.L
@@ -227,6 +231,8 @@ class LoopCloser:
         pos = np.stack([layer.poses[layer.tracks[j].key][:3, 3] for j in cands])
         near = np.argsort(np.linalg.norm(pos - T_wc[:3, 3], axis=1))[: int(L.max_landmarks)]
         self.tries += 1
+        if callable(cov_cam):
+            cov_cam = cov_cam()
         lms = []
         for i in near:
             j = cands[int(i)]
