@@ -140,3 +140,54 @@ def test_a_moving_object_gets_a_node_per_keyframe_not_per_frame():
     for j in pb.moving_ids:  # put down where it ends
         err = fin.objects[j].T_world_object[:3, 3] - pb.T_world_object_true[j][-1][:3, 3]
         assert np.linalg.norm(err) < 0.1
+
+
+class CountingIsam:
+    """iSAM2 with its updates recorded (``force_relinearize`` of each)."""
+
+    def __init__(self, isam, calls):
+        self.isam, self.calls = isam, calls
+
+    def __getattr__(self, name):
+        return getattr(self.isam, name)
+
+    def update(self, *args, **kw):
+        self.calls.append(bool(kw.get("force_relinearize", False)))
+        return self.isam.update(*args, **kw)
+
+
+def test_a_frames_factors_wait_for_the_next_keyframe_and_give_the_same_map():
+    """[loops] batch_updates: one iSAM2 update per keyframe instead of one per frame (on
+    bench_backend's 3000 frames 26 -> 1 ms median), the same objects published every frame
+    (a new one at its initial value; at a keyframe also those the frames since touched), and
+    the same final map and trajectory."""
+    pb = laps(600)
+    batched = KeyframeSlamEstimator(open_loop_cfg())
+    per_frame = KeyframeSlamEstimator(open_loop_cfg(batch_updates=False, relinearize_skip=1))
+    assert batched.cfg.loops.batch_updates
+    calls_b, calls_p = [], []
+    batched.isam, per_frame.isam = CountingIsam(batched.isam, calls_b), CountingIsam(per_frame.isam, calls_p)
+    new_at_non_keyframes = 0
+    seen = set()
+    for r in copy.deepcopy(pb.results):
+        out_b, out_p = batched.update(copy.deepcopy(r)), per_frame.update(r)
+        if r.frame_index in batched.kf_frames:  # the keyframe's update moved what the frames since touched
+            assert set(out_b) >= set(out_p)
+        else:
+            assert set(out_b) == set(out_p)
+        for j, e in out_b.items():
+            assert np.isfinite(e.T_world_object).all()
+            if j not in seen and r.frame_index not in batched.kf_frames:
+                new_at_non_keyframes += 1
+        seen |= set(out_b)
+    assert new_at_non_keyframes > 0
+    fin_b, fin_p = batched.finalize(), per_frame.finalize()
+    n_kf = len(np.unique(batched.kf_of[:600]))
+    assert len(calls_b) <= n_kf + 5 < 600 <= len(calls_p)
+    true = pb.T_world_camera_true
+    assert cam_err(fin_b.cameras, fin_p.cameras) < 0.005
+    assert cam_err(fin_b.cameras, true) < cam_err(fin_p.cameras, true) + 0.002
+    assert set(fin_b.objects) == set(fin_p.objects)
+    d = [np.linalg.norm(fin_b.objects[j].T_world_object[:3, 3] - fin_p.objects[j].T_world_object[:3, 3])
+         for j in fin_b.objects]
+    assert max(d) < 0.01

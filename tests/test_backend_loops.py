@@ -300,3 +300,22 @@ def test_up_axis_is_resolved_from_the_input():
     assert with_input(cfg, {"source": "egograph-synth:apartment-vio"}).loops.up_axis == "z"
     cfg.loops.up_axis = "-z"
     assert with_input(cfg, {"source": "adt"}).loops.up_axis == "-z"  # an explicit axis wins
+
+
+def test_a_loop_closure_update_relinearizes_and_closes_the_loop_with_batched_updates():
+    """With [loops] batch_updates (one iSAM2 update per keyframe) and relinearize_skip, the
+    update that adds a loop closure still relinearizes (it moves the whole map)."""
+    from test_backend_keyframes import CountingIsam
+
+    pb, ident = revisit_problem()
+    cfg = loop_cfg()
+    assert cfg.loops.batch_updates and cfg.loops.relinearize_skip > 1
+    est = KeyframeSlamEstimator(cfg)
+    calls = []
+    est.isam = CountingIsam(est.isam, calls)
+    fin = run(est, pb.results)
+    lc = est.stats()["loop_closures"]
+    assert lc["accepted"] >= 3 and sum(calls) >= lc["accepted"]
+    assert len(calls) < len(pb.results) / 2
+    drifted = np.array([r.T_world_camera for r in pb.results])
+    assert cam_err(fin.cameras, pb.T_world_camera_true) < 0.4 * cam_err(drifted, pb.T_world_camera_true)

@@ -132,6 +132,7 @@ class LoopClosedOfflineEstimator:
 
     def finalize(self) -> FinalEstimate:
         live, layer = self.live, self.live.layer
+        live.flush()  # the factors still waiting for a keyframe's update
         live._refresh_keyframes(all_of_them=True)
         t_end = max(live.inputs.n - 1, 0)
         recs = list(live.records)

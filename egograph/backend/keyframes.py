@@ -164,10 +164,7 @@ class KeyframeSlamEstimator(KeyframeMemory):
         bcfg.slam_obs_every = max(int(L.keyframe_every), 1)  # about one factor per landmark per keyframe
         self.layer = ObjectLayer(bcfg, object_symbol="l", motion_symbol="o", camera_key=self._kf_key,
                                  keep_raw=keep_raw, bounded=not keep_raw)  # an object's past is retired
-        p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(float(cfg.backend.relinearize_threshold))
-        p.relinearizeSkip = 1
-        self.isam = gtsam.ISAM2(p)
+        self.isam = gtsam.ISAM2(self._isam_params())
         self.inputs = CameraTrack()  # the input (drifting) trajectory X̂_t
         self.trk = CameraTrack()  # the pose the tracker lifted frame t with (predict_pose)
         self.kf_of = np.zeros(0, dtype=np.int64)  # frame -> its keyframe's frame
@@ -185,6 +182,10 @@ class KeyframeSlamEstimator(KeyframeMemory):
         self.closer = LoopCloser(cfg)
         self._relabels: list[tuple[int, int, np.ndarray]] = []
         self._kf_seen: set[int] = set()  # tracks observed at the latest keyframe (covisibility)
+        # [loops] batch_updates: the factors of the frames since the last keyframe, waiting for its update
+        self._pend: list[FactorRecord] = []
+        self._pend_init: dict[int, np.ndarray] = {}  # ... the initial values of their new keys
+        self._pend_touched: set[int] = set()  # ... the object keys they touch
         self.init_memory(0 if keep_raw else int(L.keyframe_budget))  # offline keeps every keyframe for its batch
 
     # ----------------------------------------------------------- cameras
@@ -266,7 +267,6 @@ class KeyframeSlamEstimator(KeyframeMemory):
             p = self.last_frame
             self.walked[t] = self.walked[p] + float(np.linalg.norm(T_in[:3, 3] - self.inputs[p][:3, 3]))
         recs: list[FactorRecord] = []
-        new_keys: list[int] = []
         initial: dict[int, np.ndarray] = {}
         seen_now = {int(o.track_id) for o in result.observations}
         new_kf = self._is_keyframe(t, T_in, seen_now)
@@ -286,7 +286,6 @@ class KeyframeSlamEstimator(KeyframeMemory):
                 recs.append(FactorRecord("camera_prior", (K,), T_in, pose_sigmas(1e-3, 1e-3), False, t, None))
             self.kf_frames.append(t)
             self.kf_est[t] = T0
-            new_keys.append(K)
             initial[K] = T0
         k = self.kf_frames[-1]
         self.kf_of[t] = k
@@ -315,50 +314,63 @@ class KeyframeSlamEstimator(KeyframeMemory):
         recs.extend(up.records)
         for k2 in up.new_keys:
             initial[k2] = self.layer.poses[k2]
-        new_keys.extend(up.new_keys)
-
-        def apply(graph, values, pending):
-            self._register(pending, self.isam.update(graph, values))
-            X = self.keys.camera(k)
-            if not np.all(np.isfinite(self.isam.calculateEstimatePose3(X).matrix())):
-                raise RuntimeError(f"non-finite estimate near variable {X}")
-
-        accepted, dropped = guarded_update(t, recs, new_keys, initial.__getitem__, apply, self._rebuild,
-                                           self.layer.kernel, self.faults, self.keys.track_of)
-        self._keep(accepted)
-        for j in dropped:
-            if j is not None:
-                self.layer.rollback(j, lambda key: bool(self.isam.valueExists(key)))
-        self._refresh_keyframes(all_of_them=t == k)
+        self._pend.extend(recs)
+        self._pend_init.update(initial)
+        self._pend_touched |= set(up.touched_keys)
+        touched = set(up.touched_keys)
+        if new_kf or not self.cfg.loops.batch_updates:
+            touched = self.flush(t)
         self.last_frame = t
         if new_kf and self.layer.bounded:
             self._bound(t)
-        loop = self._close_loops(t, k)
+        loop = self._close_loops(t)
         self._relabels.extend(loop)
-        touched = set(up.touched_keys)
         if loop:  # a closure moves the whole map
             touched |= {self.layer.tracks[j].key for j in self.layer.alive_tracks()}
         return self._read(touched, up.merged)
 
-    def _close_loops(self, t: int, k: int) -> list[tuple[int, int, np.ndarray]]:
-        """Re-identification against the map once the frame is in the graph;
-        accepted closures go in as a second update."""
+    def _close_loops(self, t: int) -> list[tuple[int, int, np.ndarray]]:
+        """Re-identification against the map once the frame is in the graph
+        (or waits for its keyframe's update); accepted closures go in as one
+        more update, with the factors still waiting."""
         lup = LayerUpdate()
         loop = self.closer.step(t, self, lup)
-        if not lup.records:
-            return loop
+        if lup.records:
+            self._pend.extend(lup.records)
+            self._pend_touched |= set(lup.touched_keys)
+            self.flush(t, closure=True)
+        return loop
+
+    def flush(self, t: int | None = None, closure: bool = False) -> set[int]:
+        """The factors waiting since the last keyframe (``[loops]
+        batch_updates``) into iSAM2 in one update at frame ``t`` (default the
+        last one); returns the object keys they touched. A fault drops the
+        responsible track's factors (:func:`guarded_update`). iSAM2 looks for
+        variables to relinearize every ``relinearize_skip`` updates, and in a
+        loop closure's update (``closure``: it moves the whole map) always."""
+        t = self.last_frame if t is None else int(t)
+        recs, init, touched = self._pend, self._pend_init, self._pend_touched
+        self._pend, self._pend_init, self._pend_touched = [], {}, set()
+        if t is None or not self.kf_frames:
+            return touched
+        X = self.keys.camera(self.kf_frames[-1])
 
         def apply(graph, values, pending):
-            self._register(pending, self.isam.update(graph, values))
-            X = self.keys.camera(k)
+            self._register(pending, self.isam.update(graph, values, force_relinearize=closure))
             if not np.all(np.isfinite(self.isam.calculateEstimatePose3(X).matrix())):
                 raise RuntimeError(f"non-finite estimate near variable {X}")
 
-        accepted, _ = guarded_update(t, lup.records, [], lambda key: self.layer.poses[key], apply, self._rebuild,
-                                     self.layer.kernel, self.faults, self.keys.track_of)
+        accepted, dropped = guarded_update(t, recs, list(init), lambda key: init.get(key, self.layer.poses.get(key)),
+                                           apply, self._rebuild, self.layer.kernel, self.faults, self.keys.track_of)
         self._keep(accepted)
-        self._refresh_keyframes(all_of_them=True)
-        return loop
+        if dropped:  # a rebuild reset the layer's record of what iSAM2 holds: the new keys that made it
+            self.layer.inserted |= {key for key in init if self.keys.track_of(key) is not None
+                                    and self.isam.valueExists(key)}
+        for j in dropped:
+            if j is not None:
+                self.layer.rollback(j, lambda key: bool(self.isam.valueExists(key)))
+        self._refresh_keyframes(all_of_them=closure or t == self.kf_frames[-1])
+        return touched
 
     def _odometry(self, p: int, t: int) -> FactorRecord:
         """``Between(K(p), K(t), X̂_p^-1 X̂_t)`` with the VIO noise of the frames and distance between."""
@@ -374,6 +386,11 @@ class KeyframeSlamEstimator(KeyframeMemory):
         """The past of objects at rest (their moving chains, earlier
         landmarks, ``retire_after`` frames on) leaves iSAM2: every factor on
         those keys is removed, iSAM2 drops the variables left without factors."""
+        if self._pend:  # factors still waiting for the keyframe's update on those keys go too
+            self._pend = [r for r in self._pend if not any(k in keys for k in r.keys)]
+            for k in keys:
+                self._pend_init.pop(k, None)
+                self._pend_touched.discard(k)
         gone = list({id(r): r for k in keys for r in self._by_key.get(k, {}).values()}.values())
         idx = self._forget(gone)
         self.layer.drop_keys(keys)
@@ -406,11 +423,14 @@ class KeyframeSlamEstimator(KeyframeMemory):
                 self.kf_est[f] = values.atPose3(X).matrix()
         self._culled_C = None if self._culled else {}
 
-    def _rebuild(self) -> None:
+    def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
         p.setRelinearizeThreshold(float(self.cfg.backend.relinearize_threshold))
-        p.relinearizeSkip = 1
-        self.isam = gtsam.ISAM2(p)
+        p.relinearizeSkip = max(int(self.cfg.loops.relinearize_skip), 1)
+        return p
+
+    def _rebuild(self) -> None:
+        self.isam = gtsam.ISAM2(self._isam_params())
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         keys: set[int] = set()
         for r in self.records:
@@ -431,9 +451,14 @@ class KeyframeSlamEstimator(KeyframeMemory):
         poses, covs = {}, {}
         for j in self.layer.alive_tracks():
             tr = self.layer.tracks[j]
-            if tr.key not in touched or not self.isam.valueExists(tr.key):
+            if tr.key not in touched:
                 continue
-            poses[tr.key] = self.isam.calculateEstimatePose3(tr.key).matrix()
+            if self.isam.valueExists(tr.key):
+                poses[tr.key] = self.isam.calculateEstimatePose3(tr.key).matrix()
+            elif tr.key in self._pend_init:  # waiting for the keyframe's update: its initial value
+                poses[tr.key] = self.layer.poses[tr.key]
+            else:
+                continue
             covs[j] = None
         return publish_estimates(self.layer, poses, covs, self.camera_pose, self.estimates, self._correction)
 
@@ -445,6 +470,7 @@ class KeyframeSlamEstimator(KeyframeMemory):
 
     # ----------------------------------------------------------------- end
     def finalize(self) -> FinalEstimate:
+        self.flush()
         self._refresh_keyframes(all_of_them=True)
         objects = {}
         poses = {}
