@@ -34,6 +34,10 @@ re-identified copy - moves every camera of the loop. Memory is bounded by
 ``keyframe_budget``: above it, old keyframes whose objects all have
 ``keyframe_cull_observers`` other observing keyframes are culled (their
 odometry composed, their frames riding on their neighbours' correction).
+With ``batch_updates`` a frame's factors wait for the next keyframe's one
+iSAM2 update (or a loop closure's), and iSAM2 relinearizes every
+``relinearize_skip`` updates (always in a closure's): one update re-eliminates
+the dense top of the Bayes tree whether it carries one factor or forty.
 """
 
 from __future__ import annotations
