@@ -31,12 +31,11 @@ import gtsam
 import numpy as np
 
 from egograph.backend.base import FinalEstimate
-from egograph.backend.hindsight import fold_pairs, hindsight_pairs
+from egograph.backend.hindsight import folds, hindsight_pairs, landmark_table, link
 from egograph.backend.keyframes import KeyframeSlamEstimator
 from egograph.backend.layer import LayerUpdate
 from egograph.backend.offline import offline_stats, per_frame_estimates
 from egograph.config import Config
-from egograph.geometry import invert_pose
 from egograph.observations import FrameResult, ObjectEstimate
 from factors.records import FactorRecord, NoiseCache, to_factor
 
@@ -77,47 +76,22 @@ class LoopClosedOfflineEstimator:
 
     # ----------------------------------------------------------------- end
     def _second_pass(self, t: int) -> list[FactorRecord]:
-        L, live, layer = self.cfg.loops, self.live, self.live.layer
-        js = [j for j in layer.alive_tracks() if not layer.tracks[j].moving and j in live.closer.seen
-              and live.isam.valueExists(layer.tracks[j].key)]
-        if len(js) < 2:
+        L, live = self.cfg.loops, self.live
+        table = landmark_table(live)
+        if table is None:
             return []
-        pos = np.stack([live.isam.calculateEstimatePose3(layer.tracks[j].key).translation() for j in js])
-        shape = [layer.shapes.get(layer.tracks[j].key) for j in js]
-        ext = np.stack([s.extent if s is not None else layer.tracks[j].extent for s, j in zip(shape, js)])
-        emb = [live.closer.seen[j].embedding for j in js]
-        emb = [None if q is None else q / max(float(np.linalg.norm(q)), 1e-12) for q in emb]
-        spans = np.array([[live.closer.seen[j].first, live.closer.seen[j].last] for j in js])
-        up = LayerUpdate()
         s = np.array([L.loop_sigma_r] * 3 + [L.loop_sigma_t] * 3)
-        found = [(a, b, s) for a, b in hindsight_pairs(pos, ext, emb, spans, L.second_pass_radius_m,
-                                                          L.second_pass_min_similarity, L.second_pass_extent_ratio)]
+        found = [(a, b, s) for a, b in hindsight_pairs(table.pos, table.ext, table.emb, table.spans,
+                                                          L.second_pass_radius_m, L.second_pass_min_similarity,
+                                                          L.second_pass_extent_ratio)]
         if L.second_pass_fold:
-            used = {i for a, b, _ in found for i in (a, b)}
-            rot = np.stack([live.isam.calculateEstimatePose3(layer.tracks[j].key).rotation().matrix() for j in js])
-            n_obs = np.array([live.closer.seen[j].n for j in js])
-            for a, b, kind in fold_pairs(pos, rot, ext, emb, n_obs, L.second_pass_colocated_per_size,
-                                         L.second_pass_colocated_floor_m, L.second_pass_colocated_max_m,
-                                         L.second_pass_colocated_min_similarity,
-                                         L.second_pass_fragment_max_observations,
-                                         L.second_pass_fragment_min_similarity):
-                if a in used or b in used:
-                    continue
-                # a fragment's centre is anywhere in the kept box: a loose link
-                st = L.loop_sigma_t if kind == "co-located" else max(
-                    L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(ext[a].max()))
-                found.append((a, b, np.array([L.loop_sigma_r] * 3 + [st] * 3)))
-                used.update((a, b))
-        n0 = len(self.hindsight)
-        for a, b, sig in found:
-            ja, jb = js[a], js[b]
-            if layer.link(ja, jb, t, up, sig, kind="loop"):
-                self.hindsight.append((ja, jb))
-                ca = live._correction(np.array([spans[a, 1]]))[0]
-                cb = live._correction(np.array([spans[b, 1]]))[0]
-                self._relabels.append((ja, jb, invert_pose(ca) @ cb))
-        if len(self.hindsight) > n0:
-            log.info("offline second pass: %d duplicates fused in hindsight", len(self.hindsight) - n0)
+            found += folds(table, L, exclude={i for a, b, _ in found for i in (a, b)})
+        up = LayerUpdate()
+        made = link(live, table, found, t, up)
+        self.hindsight += [(a, b) for a, b, _ in made]
+        self._relabels += made
+        if made:
+            log.info("offline second pass: %d duplicates fused in hindsight", len(made))
         return up.records
 
     def finalize(self) -> FinalEstimate:

@@ -24,17 +24,22 @@ consistent frame. Three kinds of pairs ``(a, b)`` are one object seen twice
   ``>= fragment_min_similarity``: a partial mask of ``a`` (a piece of a table
   behind an occluder) the tracker could not place against ``a``'s cloud.
 
-Measured on ``apartment-vio`` s0 (1200 frames, ``offline``): of 24 pairs of
-tracks of one ground-truth object left at the end, none was a revisit by the
-first rule (their time spans overlap, or one is a fragment whose extents
-differ); 7 were co-located within 5 cm and 9 were fragments seen in one frame
-(``benchmarks/RESULTS.md``). Pure numpy; the caller links the pairs in the graph.
+Measured on ``apartment-vio`` s0 (1200 frames, ``offline``): of the 24 pairs
+of tracks of one ground-truth object left at the end, 20 had overlapping time
+spans and the other 4 were pairs of fragments (no revisit passed the first
+rule); 4 were within 5 cm, and in 15 one of the two was seen in at most 5
+frames (``benchmarks/RESULTS.md``). Pure numpy; the caller links the pairs in
+the graph.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.spatial import cKDTree
+
+from egograph.geometry import invert_pose
 
 
 def hindsight_pairs(pos: np.ndarray, ext: np.ndarray, emb: list, spans: np.ndarray, radius: float,
@@ -124,4 +129,73 @@ def fold_pairs(
         folded.add(j)
         kept.add(i)
         out.append((i, j, "co-located" if co[k] else "fragment"))
+    return out
+
+
+@dataclass
+class LandmarkTable:
+    """The static landmarks of a keyframe estimator, as arrays on its current map."""
+
+    tracks: list[int]
+    pos: np.ndarray  # (N, 3)
+    rot: np.ndarray  # (N, 3, 3)
+    ext: np.ndarray  # (N, 3)
+    emb: list  # unit embeddings or None
+    n_obs: np.ndarray  # (N,)
+    spans: np.ndarray  # (N, 2) first, last frame seen
+
+
+def landmark_table(est) -> LandmarkTable | None:
+    """The static landmarks ``est`` (a ``KeyframeSlamEstimator``) holds in
+    iSAM2, with its current estimates; None with fewer than two."""
+    layer, seen = est.layer, est.closer.seen
+    js = [j for j in layer.alive_tracks() if not layer.tracks[j].moving and j in seen
+          and est.isam.valueExists(layer.tracks[j].key)]
+    if len(js) < 2:
+        return None
+    poses = [est.isam.calculateEstimatePose3(layer.tracks[j].key) for j in js]
+    shape = [layer.shapes.get(layer.tracks[j].key) for j in js]
+    emb = [seen[j].embedding for j in js]
+    return LandmarkTable(
+        tracks=js,
+        pos=np.stack([p.translation() for p in poses]),
+        rot=np.stack([p.rotation().matrix() for p in poses]),
+        ext=np.stack([s.extent if s is not None else layer.tracks[j].extent for s, j in zip(shape, js)]),
+        emb=[None if q is None else q / max(float(np.linalg.norm(q)), 1e-12) for q in emb],
+        n_obs=np.array([seen[j].n for j in js]),
+        spans=np.array([[seen[j].first, seen[j].last] for j in js]),
+    )
+
+
+def folds(table: LandmarkTable, L, exclude: set[int] = frozenset()) -> list[tuple[int, int, np.ndarray]]:
+    """:func:`fold_pairs` of ``table`` with the ``[loops] second_pass_*``
+    settings ``L``, as ``(kept, folded, sigmas)`` index triples for the link:
+    a co-located pair ``loop_sigma_t``, a fragment a quarter
+    (``second_pass_fragment_sigma_per_size``) of the kept box's largest side,
+    as a part's centre is anywhere in it. Landmarks in ``exclude`` (indices)
+    take no part."""
+    out = []
+    for a, b, kind in fold_pairs(table.pos, table.rot, table.ext, table.emb, table.n_obs,
+                                 L.second_pass_colocated_per_size, L.second_pass_colocated_floor_m,
+                                 L.second_pass_colocated_max_m, L.second_pass_colocated_min_similarity,
+                                 L.second_pass_fragment_max_observations, L.second_pass_fragment_min_similarity):
+        if a in exclude or b in exclude:
+            continue
+        st = L.loop_sigma_t if kind == "co-located" else max(
+            L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(table.ext[a].max()))
+        out.append((a, b, np.array([L.loop_sigma_r] * 3 + [st] * 3)))
+    return out
+
+
+def link(est, table: LandmarkTable, found, t: int, up) -> list[tuple[int, int, np.ndarray]]:
+    """Links each ``(kept, folded, sigmas)`` of ``found`` in ``est``'s layer
+    (a robust ``loop`` Between into ``up``); returns the tracker's relabels
+    ``(kept track, folded track, T)``, ``T`` what the graph did between the two
+    tracks' last sightings (``C_a^-1 C_b``)."""
+    out = []
+    for a, b, sig in found:
+        ja, jb = table.tracks[a], table.tracks[b]
+        if est.layer.link(ja, jb, t, up, sig, kind="loop"):
+            ca, cb = est._correction(np.array([table.spans[a, 1], table.spans[b, 1]]))
+            out.append((ja, jb, invert_pose(ca) @ cb))
     return out
