@@ -1,24 +1,13 @@
 """Duplicates that only show in hindsight, on the smoothed map (``offline``'s second pass).
 
 After the batch of the keyframe pass, the graph holds every landmark in one
-consistent frame. Three kinds of pairs ``(a, b)`` are one object seen twice
+consistent frame. Two kinds of pairs ``(a, b)`` are one object seen twice
 (``a`` kept, ``b`` folded into it):
 
 * **revisits** (:func:`hindsight_pairs`): closer than ``radius``, never seen at
   the same time, matching sorted extents and appearance: an object the
   tracker did not recognise when the camera came back;
-* **co-located** (:func:`fold_pairs`): centres within ``max(floor, min(κ
-  min(e_a, e_b), cap))`` (``e`` the largest box side, κ =
-  ``colocated_per_size``, cap = ``colocated_max_m``) and appearance cosine
-  ``>= colocated_min_similarity``, seen at the same time or not. Two solid
-  objects side by side cannot have their centres within a third of the
-  smaller one's size; one can stand inside the other's box (a vase on a
-  shelf), which is what the appearance gate and the cap keep apart (on
-  ``apartment-vio`` s0 a 1.6 m and a 0.25 m object 2 cm apart had cosine 0.73,
-  two pieces of furniture 35 cm apart 0.80); so this is one object tracked twice: under drift the
-  two tracks' clouds were lifted with different camera estimates and the
-  tracker's voxel overlap no longer saw them as one;
-* **fragments** (:func:`fold_pairs`): ``b`` was observed at most
+* **fragments** (:func:`fragment_pairs`): ``b`` was observed at most
   ``fragment_max_observations`` times, its centre lies inside ``a``'s box (in
   ``a``'s frame), it is no larger than ``a``, and their appearance cosine is
   ``>= fragment_min_similarity``: a partial mask of ``a`` (a piece of a table
@@ -27,9 +16,13 @@ consistent frame. Three kinds of pairs ``(a, b)`` are one object seen twice
 Measured on ``apartment-vio`` s0 (1200 frames, ``offline``): of the 24 pairs
 of tracks of one ground-truth object left at the end, 20 had overlapping time
 spans and the other 4 were pairs of fragments (no revisit passed the first
-rule); 4 were within 5 cm, and in 15 one of the two was seen in at most 5
-frames (``benchmarks/RESULTS.md``). Pure numpy; the caller links the pairs in
-the graph.
+rule); in 15 one of the two was seen in at most 5 frames. A third rule, two
+landmarks the smoothed map puts within a few centimetres (one object tracked
+twice), was measured and not kept: on ``apartment-vio`` s0 and ``kitchen-vio``
+s1 two of its four folds joined different objects, and run online every 50
+frames seven of ten and seven of eight (``benchmarks/RESULTS.md``). The pair
+rules are pure numpy; :func:`landmark_table` and :func:`link` read and write a
+keyframe estimator.
 """
 
 from __future__ import annotations
@@ -78,47 +71,37 @@ def cosines(emb: list, a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      for i, j in zip(a, b)], dtype=np.float64)
 
 
-def fold_pairs(
+def fragment_pairs(
     pos: np.ndarray,
     rot: np.ndarray,
     ext: np.ndarray,
     emb: list,
     n_obs: np.ndarray,
-    colocated_per_size: float,
-    colocated_floor_m: float,
-    colocated_max_m: float,
-    colocated_min_similarity: float,
-    fragment_max_observations: int,
-    fragment_min_similarity: float,
-) -> list[tuple[int, int, str]]:
-    """``(kept, folded, kind)`` index triples of co-located landmarks and
-    fragments (module docstring); ``pos`` (N, 3), ``rot`` (N, 3, 3) and ``ext``
-    (N, 3) the landmarks' boxes on the smoothed map, ``emb`` unit embeddings
-    (or None), ``n_obs`` their observation counts. The kept one has more
-    observations (the lower index on ties); nearest pairs first, a folded
-    landmark is never kept, each is folded once."""
+    max_observations: int,
+    min_similarity: float,
+) -> list[tuple[int, int]]:
+    """``(kept, fragment)`` index pairs (module docstring): ``pos`` (N, 3),
+    ``rot`` (N, 3, 3) and ``ext`` (N, 3) the landmarks' boxes on the smoothed
+    map, ``emb`` unit embeddings (or None), ``n_obs`` their observation counts.
+    A fragment was observed at most ``max_observations`` times and less often
+    than the kept one, its centre lies inside the kept box (in that box's
+    frame), its largest side is no larger, and the cosine of their embeddings is
+    ``>= min_similarity``. Nearest first; a fragment is folded once, never kept."""
     n = len(pos)
     if n < 2:
         return []
     emax = np.max(ext, axis=1)
-    reach = max(float(colocated_floor_m), float(colocated_per_size) * float(emax.max()), float(emax.max()) / 2)
-    pairs = np.array(sorted(cKDTree(pos).query_pairs(reach * np.sqrt(3))), dtype=np.intp).reshape(-1, 2)
+    pairs = np.array(sorted(cKDTree(pos).query_pairs(float(np.linalg.norm(ext, axis=1).max()) / 2)),
+                     dtype=np.intp).reshape(-1, 2)
     if not len(pairs):
         return []
-    # kept = more observations (lower index on ties)
-    swap = n_obs[pairs[:, 1]] > n_obs[pairs[:, 0]]
+    swap = n_obs[pairs[:, 1]] > n_obs[pairs[:, 0]]  # kept = more observations
     a = np.where(swap, pairs[:, 1], pairs[:, 0])
     b = np.where(swap, pairs[:, 0], pairs[:, 1])
     d = np.linalg.norm(pos[a] - pos[b], axis=1)
-    sim = cosines(emb, a, b)
-    near = np.maximum(colocated_floor_m, np.minimum(colocated_per_size * np.minimum(emax[a], emax[b]),
-                                                    colocated_max_m))
-    co = (d <= near) & (sim >= colocated_min_similarity)
     local = np.abs(np.einsum("kji,kj->ki", rot[a], pos[b] - pos[a]))  # b's centre in a's box frame
-    inside = np.all(local <= ext[a] / 2, axis=1)
-    frag = ((n_obs[b] <= fragment_max_observations) & (n_obs[b] < n_obs[a]) & inside & (emax[b] <= emax[a])
-            & (sim >= fragment_min_similarity))
-    ok = co | frag
+    ok = ((n_obs[b] <= max_observations) & (n_obs[b] < n_obs[a]) & np.all(local <= ext[a] / 2, axis=1)
+          & (emax[b] <= emax[a]) & (cosines(emb, a, b) >= min_similarity))
     folded: set[int] = set()
     kept: set[int] = set()
     out = []
@@ -128,7 +111,7 @@ def fold_pairs(
             continue
         folded.add(j)
         kept.add(i)
-        out.append((i, j, "co-located" if co[k] else "fragment"))
+        out.append((i, j))
     return out
 
 
@@ -168,21 +151,17 @@ def landmark_table(est) -> LandmarkTable | None:
 
 
 def folds(table: LandmarkTable, L, exclude: set[int] = frozenset()) -> list[tuple[int, int, np.ndarray]]:
-    """:func:`fold_pairs` of ``table`` with the ``[loops] second_pass_*``
-    settings ``L``, as ``(kept, folded, sigmas)`` index triples for the link:
-    a co-located pair ``loop_sigma_t``, a fragment a quarter
-    (``second_pass_fragment_sigma_per_size``) of the kept box's largest side,
-    as a part's centre is anywhere in it. Landmarks in ``exclude`` (indices)
-    take no part."""
+    """:func:`fragment_pairs` of ``table`` with the ``[loops] second_pass_*``
+    settings ``L``, as ``(kept, fragment, sigmas)`` index triples for the link:
+    ``sigma_t`` a quarter (``second_pass_fragment_sigma_per_size``) of the kept
+    box's largest side, as a part's centre is anywhere in it. Landmarks in
+    ``exclude`` (indices) take no part."""
     out = []
-    for a, b, kind in fold_pairs(table.pos, table.rot, table.ext, table.emb, table.n_obs,
-                                 L.second_pass_colocated_per_size, L.second_pass_colocated_floor_m,
-                                 L.second_pass_colocated_max_m, L.second_pass_colocated_min_similarity,
-                                 L.second_pass_fragment_max_observations, L.second_pass_fragment_min_similarity):
+    for a, b in fragment_pairs(table.pos, table.rot, table.ext, table.emb, table.n_obs,
+                               L.second_pass_fragment_max_observations, L.second_pass_fragment_min_similarity):
         if a in exclude or b in exclude:
             continue
-        st = L.loop_sigma_t if kind == "co-located" else max(
-            L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(table.ext[a].max()))
+        st = max(L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(table.ext[a].max()))
         out.append((a, b, np.array([L.loop_sigma_r] * 3 + [st] * 3)))
     return out
 
