@@ -56,7 +56,7 @@ def ape(T_est: np.ndarray, T_ref: np.ndarray) -> float:
     return float(m.get_statistic(metrics.StatisticsType.rmse))
 
 
-def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto") -> dict:
+def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto", overrides: dict | None = None) -> dict:
     from egograph.backend import make_estimator
     from egograph.backend.synthetic import make_problem
     from egograph.config import Config
@@ -68,6 +68,11 @@ def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto") -> di
                       drift_yaw_per_s=0.003 if slam else 0.0, drift_trans_per_s=0.01 if slam else 0.0, room=6.0)
     gen_s = time.perf_counter() - t0
     cfg = Config()
+    for key, value in (overrides or {}).items():  # --set SECTION.KEY=VALUE
+        section, name = key.split(".", 1)
+        if not hasattr(getattr(cfg, section, None), name):
+            raise SystemExit(f"--set {key}: no such setting")
+        setattr(getattr(cfg, section), name, value)
     cfg.loops.pose_source = pose_source
     if slam and pose_source != "open_loop":  # open_loop: the keyframe graph with its VIO noise and loop closure
         cfg.backend.trajectory_preset = "vo"
@@ -263,7 +268,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON line (used for the per-mode subprocesses)")
     ap.add_argument("--sequence", help="a sequence folder: time the back end on a real run's tracker output")
     ap.add_argument("--cache", help="--sequence: data-only file of the recorded FrameResults (made when missing)")
-    ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="--sequence: config override")
+    ap.add_argument("--set", action="append", metavar="SECTION.KEY=VALUE", help="config override (--mode and --sequence)")
     ap.add_argument("--pose-source", default="auto", help="[loops] pose_source (open_loop: keyframe graph + loop closure)")
     ap.add_argument("--replay", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -274,7 +279,8 @@ def main() -> int:
         return main_sequence(args)
     args.frames = args.frames or 3000
     if args.mode:
-        res = run_mode(args.mode, args.frames, args.seed, args.pose_source)
+        res = run_mode(args.mode, args.frames, args.seed, args.pose_source, _overrides(args.set or []))
+        res["overrides"] = _overrides(args.set or [])
         print(json.dumps(res) if args.json else json.dumps(res, indent=2))
         return 0
     rows = []

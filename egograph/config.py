@@ -206,7 +206,7 @@ class LoopsConfig:
     keyframe_angle_rad: float = 0.26  # ... or turned by this much (radians, after keyframe_min_gap frames)
     keyframe_min_covisible_fraction: float = 0.5  # ... or when fewer of the objects seen now were seen at the keyframe
     batch_updates: bool = True  # keyframe graph: a frame's factors wait for the next keyframe's one iSAM2 update
-    relinearize_skip: int = 3  # keyframe graph: iSAM2 relinearizes every this many updates (and at a loop closure)
+    relinearize_skip: int = 1  # keyframe graph: iSAM2 relinearizes every this many updates (and at a loop closure)
     # bounded memory (online-slam; offline keeps every keyframe): while the graph holds more than
     # keyframe_budget keyframes, a keyframe older than keyframe_cull_age_frames whose objects all have
     # keyframe_cull_observers other keyframes observing them is culled (its odometry composed)
