@@ -236,10 +236,6 @@ class LoopsConfig:
     second_pass_radius_m: float = 0.15  # offline second pass: landmarks this close (after smoothing) are candidates
     second_pass_min_similarity: float = 0.8  # offline second pass: minimum appearance cosine similarity
     second_pass_extent_ratio: float = 0.7  # offline second pass: minimum ratio of sorted box extents
-    second_pass_fold: bool = True  # offline second pass: also fold fragments into the landmark whose box holds them (backend/hindsight.py)
-    second_pass_fragment_max_observations: int = 5  # ... fragment: observed at most this often, centre inside the other's box ...
-    second_pass_fragment_min_similarity: float = 0.6  # ... and appearance cosine at least this
-    second_pass_fragment_sigma_per_size: float = 0.25  # ... its link's sigma_t: this fraction of the kept box's largest side
 
 
 @dataclass

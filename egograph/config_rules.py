@@ -141,7 +141,6 @@ RULES: tuple[tuple[str, Rule], ...] = (
     ("loops.keyframe_every", AT_LEAST_1),
     ("loops.keyframe_min_gap", AT_LEAST_1),
     ("loops.keyframe_cull_observers", AT_LEAST_1),
-    ("loops.second_pass_fragment_max_observations", AT_LEAST_1),
     ("sparse.point_window_frames", AT_LEAST_1),
     ("sparse.min_points", AT_LEAST_1),
     ("sparse.lk_max_corners", AT_LEAST_1),

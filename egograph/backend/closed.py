@@ -8,9 +8,8 @@
    (``second_pass_extent_ratio``) and appearance
    (``second_pass_min_similarity``) are a duplicate that only shows in
    hindsight: they get a loop factor (:meth:`ObjectLayer.link`) and the
-   tracker is told to fold them (``take_relabels``); with ``second_pass_fold``
-   also landmarks the smoothed map puts at one place and fragments inside
-   another landmark's box (:mod:`egograph.backend.hindsight`);
+   tracker is told to fold them (``take_relabels``;
+   :mod:`egograph.backend.hindsight`);
 2. one batch solve of every factor with ``gtsam.GncLMOptimizer`` and the
    truncated-least-squares loss (``offline_gnc``): the loop closures are the
    only factors GNC may reject (every other factor is a known inlier); a
@@ -31,7 +30,7 @@ import gtsam
 import numpy as np
 
 from egograph.backend.base import FinalEstimate
-from egograph.backend.hindsight import folds, hindsight_pairs, landmark_table, link
+from egograph.backend.hindsight import hindsight_pairs, landmark_table, link
 from egograph.backend.keyframes import KeyframeSlamEstimator
 from egograph.backend.layer import LayerUpdate
 from egograph.backend.offline import offline_stats, per_frame_estimates
@@ -84,8 +83,6 @@ class LoopClosedOfflineEstimator:
         found = [(a, b, s) for a, b in hindsight_pairs(table.pos, table.ext, table.emb, table.spans,
                                                           L.second_pass_radius_m, L.second_pass_min_similarity,
                                                           L.second_pass_extent_ratio)]
-        if L.second_pass_fold:
-            found += folds(table, L, exclude={i for a, b, _ in found for i in (a, b)})
         up = LayerUpdate()
         made = link(live, table, found, t, up)
         self.hindsight += [(a, b) for a, b, _ in made]

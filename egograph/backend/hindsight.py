@@ -1,29 +1,20 @@
 """Duplicates that only show in hindsight, on the smoothed map (``offline``'s second pass).
 
 After the batch of the keyframe pass, the graph holds every landmark in one
-consistent frame. Two kinds of pairs ``(a, b)`` are one object seen twice
-(``a`` kept, ``b`` folded into it):
-
-* **revisits** (:func:`hindsight_pairs`): closer than ``radius``, never seen at
-  the same time, matching sorted extents and appearance: an object the
-  tracker did not recognise when the camera came back;
-* **fragments** (:func:`fragment_pairs`): ``b`` was observed at most
-  ``fragment_max_observations`` times, its centre lies inside ``a``'s box (in
-  ``a``'s frame), it is no larger than ``a``, and their appearance cosine is
-  ``>= fragment_min_similarity``: a partial mask of ``a`` (a piece of a table
-  behind an occluder) the tracker could not place against ``a``'s cloud.
+consistent frame. Two static landmarks closer than ``radius``, never seen at
+the same time, with matching sorted extents and appearance are one object the
+tracker did not recognise when the camera came back (:func:`hindsight_pairs`);
+:func:`landmark_table` reads the landmarks of a keyframe estimator and
+:func:`link` joins the pairs in its graph and returns the tracker's relabels.
 
 Measured on ``apartment-vio`` s0 (1200 frames, ``offline``): of the 24 pairs
 of tracks of one ground-truth object left at the end, 20 had overlapping time
-spans and the other 4 were pairs of fragments (no revisit passed the first
-rule); in 15 one of the two was seen in at most 5 frames. A third rule, two
-landmarks the smoothed map puts within a few centimetres (one object tracked
-twice), was measured and not kept: on ``apartment-vio`` s0 and ``kitchen-vio``
-s1 two of its four folds joined different objects, and run online every 50
-frames seven of ten and seven of eight (``benchmarks/RESULTS.md``). The pair
-rules are pure numpy; :func:`landmark_table` and :func:`link` read and write a
-keyframe estimator.
-"""
+spans (the other 4 were pairs of fragments), so this rule sees none of them;
+in 15 one of the two was seen in at most 5 frames. Two rules for those were
+measured and not kept (``benchmarks/RESULTS.md``): folding a landmark observed
+at most 5 times into the better-observed one whose box holds it (5 of 11 folds
+on six sequences joined different objects, 2 of 2 on a held-out kitchen-vio),
+and folding two landmarks the map puts within a few centimetres (2 of 4)."""
 
 from __future__ import annotations
 
@@ -71,50 +62,6 @@ def cosines(emb: list, a: np.ndarray, b: np.ndarray) -> np.ndarray:
                      for i, j in zip(a, b)], dtype=np.float64)
 
 
-def fragment_pairs(
-    pos: np.ndarray,
-    rot: np.ndarray,
-    ext: np.ndarray,
-    emb: list,
-    n_obs: np.ndarray,
-    max_observations: int,
-    min_similarity: float,
-) -> list[tuple[int, int]]:
-    """``(kept, fragment)`` index pairs (module docstring): ``pos`` (N, 3),
-    ``rot`` (N, 3, 3) and ``ext`` (N, 3) the landmarks' boxes on the smoothed
-    map, ``emb`` unit embeddings (or None), ``n_obs`` their observation counts.
-    A fragment was observed at most ``max_observations`` times and less often
-    than the kept one, its centre lies inside the kept box (in that box's
-    frame), its largest side is no larger, and the cosine of their embeddings is
-    ``>= min_similarity``. Nearest first; a fragment is folded once, never kept."""
-    n = len(pos)
-    if n < 2:
-        return []
-    emax = np.max(ext, axis=1)
-    pairs = np.array(sorted(cKDTree(pos).query_pairs(float(np.linalg.norm(ext, axis=1).max()) / 2)),
-                     dtype=np.intp).reshape(-1, 2)
-    if not len(pairs):
-        return []
-    swap = n_obs[pairs[:, 1]] > n_obs[pairs[:, 0]]  # kept = more observations
-    a = np.where(swap, pairs[:, 1], pairs[:, 0])
-    b = np.where(swap, pairs[:, 0], pairs[:, 1])
-    d = np.linalg.norm(pos[a] - pos[b], axis=1)
-    local = np.abs(np.einsum("kji,kj->ki", rot[a], pos[b] - pos[a]))  # b's centre in a's box frame
-    ok = ((n_obs[b] <= max_observations) & (n_obs[b] < n_obs[a]) & np.all(local <= ext[a] / 2, axis=1)
-          & (emax[b] <= emax[a]) & (cosines(emb, a, b) >= min_similarity))
-    folded: set[int] = set()
-    kept: set[int] = set()
-    out = []
-    for k in np.flatnonzero(ok)[np.argsort(d[ok], kind="stable")]:
-        i, j = int(a[k]), int(b[k])
-        if i in folded or j in folded or j in kept:
-            continue
-        folded.add(j)
-        kept.add(i)
-        out.append((i, j))
-    return out
-
-
 @dataclass
 class LandmarkTable:
     """The static landmarks of a keyframe estimator, as arrays on its current map."""
@@ -148,22 +95,6 @@ def landmark_table(est) -> LandmarkTable | None:
         n_obs=np.array([seen[j].n for j in js]),
         spans=np.array([[seen[j].first, seen[j].last] for j in js]),
     )
-
-
-def folds(table: LandmarkTable, L, exclude: set[int] = frozenset()) -> list[tuple[int, int, np.ndarray]]:
-    """:func:`fragment_pairs` of ``table`` with the ``[loops] second_pass_*``
-    settings ``L``, as ``(kept, fragment, sigmas)`` index triples for the link:
-    ``sigma_t`` a quarter (``second_pass_fragment_sigma_per_size``) of the kept
-    box's largest side, as a part's centre is anywhere in it. Landmarks in
-    ``exclude`` (indices) take no part."""
-    out = []
-    for a, b in fragment_pairs(table.pos, table.rot, table.ext, table.emb, table.n_obs,
-                               L.second_pass_fragment_max_observations, L.second_pass_fragment_min_similarity):
-        if a in exclude or b in exclude:
-            continue
-        st = max(L.loop_sigma_t, L.second_pass_fragment_sigma_per_size * float(table.ext[a].max()))
-        out.append((a, b, np.array([L.loop_sigma_r] * 3 + [st] * 3)))
-    return out
 
 
 def link(est, table: LandmarkTable, found, t: int, up) -> list[tuple[int, int, np.ndarray]]:
