@@ -59,7 +59,7 @@ def ape(T_est: np.ndarray, T_ref: np.ndarray) -> float:
 def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto", overrides: dict | None = None) -> dict:
     from egograph.backend import make_estimator
     from egograph.backend.synthetic import make_problem
-    from egograph.config import Config
+    from egograph.config import load_config
 
     slam = mode == "online-slam"
     t0 = time.perf_counter()
@@ -67,12 +67,7 @@ def run_mode(mode: str, frames: int, seed: int, pose_source: str = "auto", overr
                       move_frames=max(frames // 5, 10), period_s=20.0, outlier_rate=0.02,
                       drift_yaw_per_s=0.003 if slam else 0.0, drift_trans_per_s=0.01 if slam else 0.0, room=6.0)
     gen_s = time.perf_counter() - t0
-    cfg = Config()
-    for key, value in (overrides or {}).items():  # --set SECTION.KEY=VALUE
-        section, name = key.split(".", 1)
-        if not hasattr(getattr(cfg, section, None), name):
-            raise SystemExit(f"--set {key}: no such setting")
-        setattr(getattr(cfg, section), name, value)
+    cfg = load_config(None, overrides)  # the packaged defaults (= Config()), --set SECTION.KEY=VALUE checked
     cfg.loops.pose_source = pose_source
     if slam and pose_source != "open_loop":  # open_loop: the keyframe graph with its VIO noise and loop closure
         cfg.backend.trajectory_preset = "vo"

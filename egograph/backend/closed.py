@@ -79,12 +79,10 @@ class LoopClosedOfflineEstimator:
         table = landmark_table(live)
         if table is None:
             return []
-        s = np.array([L.loop_sigma_r] * 3 + [L.loop_sigma_t] * 3)
-        found = [(a, b, s) for a, b in hindsight_pairs(table.pos, table.ext, table.emb, table.spans,
-                                                          L.second_pass_radius_m, L.second_pass_min_similarity,
-                                                          L.second_pass_extent_ratio)]
+        pairs = hindsight_pairs(table.pos, table.ext, table.emb, table.spans, L.second_pass_radius_m,
+                                L.second_pass_min_similarity, L.second_pass_extent_ratio)
         up = LayerUpdate()
-        made = link(live, table, found, t, up)
+        made = link(live, table, pairs, np.array([L.loop_sigma_r] * 3 + [L.loop_sigma_t] * 3), t, up)
         self.hindsight += [(a, b) for a, b, _ in made]
         self._relabels += made
         if made:

@@ -68,10 +68,8 @@ class LandmarkTable:
 
     tracks: list[int]
     pos: np.ndarray  # (N, 3)
-    rot: np.ndarray  # (N, 3, 3)
     ext: np.ndarray  # (N, 3)
     emb: list  # unit embeddings or None
-    n_obs: np.ndarray  # (N,)
     spans: np.ndarray  # (N, 2) first, last frame seen
 
 
@@ -83,29 +81,27 @@ def landmark_table(est) -> LandmarkTable | None:
           and est.isam.valueExists(layer.tracks[j].key)]
     if len(js) < 2:
         return None
-    poses = [est.isam.calculateEstimatePose3(layer.tracks[j].key) for j in js]
+    pos = [est.isam.calculateEstimatePose3(layer.tracks[j].key).translation() for j in js]
     shape = [layer.shapes.get(layer.tracks[j].key) for j in js]
     emb = [seen[j].embedding for j in js]
     return LandmarkTable(
         tracks=js,
-        pos=np.stack([p.translation() for p in poses]),
-        rot=np.stack([p.rotation().matrix() for p in poses]),
+        pos=np.stack(pos),
         ext=np.stack([s.extent if s is not None else layer.tracks[j].extent for s, j in zip(shape, js)]),
         emb=[None if q is None else q / max(float(np.linalg.norm(q)), 1e-12) for q in emb],
-        n_obs=np.array([seen[j].n for j in js]),
         spans=np.array([[seen[j].first, seen[j].last] for j in js]),
     )
 
 
-def link(est, table: LandmarkTable, found, t: int, up) -> list[tuple[int, int, np.ndarray]]:
-    """Links each ``(kept, folded, sigmas)`` of ``found`` in ``est``'s layer
-    (a robust ``loop`` Between into ``up``); returns the tracker's relabels
-    ``(kept track, folded track, T)``, ``T`` what the graph did between the two
-    tracks' last sightings (``C_a^-1 C_b``)."""
+def link(est, table: LandmarkTable, pairs, sigmas: np.ndarray, t: int, up) -> list[tuple[int, int, np.ndarray]]:
+    """Links each index pair ``(kept, folded)`` of ``pairs`` in ``est``'s layer
+    (a robust ``loop`` Between of ``sigmas`` into ``up``); returns the tracker's
+    relabels ``(kept track, folded track, T)``, ``T`` what the graph did between
+    the two tracks' last sightings (``C_a^-1 C_b``)."""
     out = []
-    for a, b, sig in found:
+    for a, b in pairs:
         ja, jb = table.tracks[a], table.tracks[b]
-        if est.layer.link(ja, jb, t, up, sig, kind="loop"):
+        if est.layer.link(ja, jb, t, up, sigmas, kind="loop"):
             ca, cb = est._correction(np.array([table.spans[a, 1], table.spans[b, 1]]))
             out.append((ja, jb, invert_pose(ca) @ cb))
     return out
