@@ -207,6 +207,8 @@ class LoopsConfig:
     keyframe_min_covisible_fraction: float = 0.5  # ... or when fewer of the objects seen now were seen at the keyframe
     batch_updates: bool = True  # keyframe graph: a frame's factors wait for the next keyframe's one iSAM2 update
     relinearize_skip: int = 1  # keyframe graph: iSAM2 relinearizes every this many updates (and at a loop closure)
+    relinearize_threshold_rad: float = 0.01  # keyframe graph: iSAM2 relinearizes a pose whose update turns it by more than this
+    relinearize_threshold_m: float = 0.05  # ... or moves it by more than this (metres; [backend] relinearize_threshold is the window's)
     # bounded memory (online-slam; offline keeps every keyframe): while the graph holds more than
     # keyframe_budget keyframes, a keyframe older than keyframe_cull_age_frames whose objects all have
     # keyframe_cull_observers other keyframes observing them is culled (its odometry composed)

@@ -191,3 +191,46 @@ def test_a_frames_factors_wait_for_the_next_keyframe_and_give_the_same_map():
     d = [np.linalg.norm(fin_b.objects[j].T_world_object[:3, 3] - fin_p.objects[j].T_world_object[:3, 3])
          for j in fin_b.objects]
     assert max(d) < 0.01
+
+
+class RelinearizationCounter:
+    """iSAM2 with the number of variables each update relinearized recorded (new
+    variables, which iSAM2 counts as relinearized, left out)."""
+
+    def __init__(self, isam, counts):
+        self.isam, self.counts = isam, counts
+
+    def __getattr__(self, name):
+        return getattr(self.isam, name)
+
+    def update(self, *args, **kw):
+        res = self.isam.update(*args, **kw)
+        new = args[1].size() if len(args) > 1 else 0
+        self.counts.append(int(res.getVariablesRelinearized()) - int(new))
+        return res
+
+
+def test_the_keyframe_graph_relinearizes_by_its_own_thresholds():
+    """[loops] relinearize_threshold_rad / _m, not [backend] relinearize_threshold (the
+    fixed-lag window's), decide which poses the keyframe graph relinearizes: the default 5 cm
+    translation threshold relinearizes far fewer than 1 cm (on bench_backend's 3000 frames
+    p95 34 -> 19 ms per frame) and finds the same cameras."""
+    pb = laps(600)
+    true = pb.T_world_camera_true
+    drifted = np.array([r.T_world_camera for r in pb.results])
+    runs = {}
+    for name, loops_m, backend_thr in (("1 cm", 0.01, None), ("default", None, None), ("backend tiny", None, 1e-9)):
+        cfg = open_loop_cfg() if loops_m is None else open_loop_cfg(relinearize_threshold_m=loops_m)
+        if backend_thr is not None:
+            cfg.backend.relinearize_threshold = backend_thr
+        est = KeyframeSlamEstimator(cfg)
+        counts = []
+        est.isam = RelinearizationCounter(est.isam, counts)
+        fin = feed(est, pb.results)
+        runs[name] = (sum(counts), fin.cameras)
+    L = Config().loops
+    assert (L.relinearize_threshold_rad, L.relinearize_threshold_m) == (0.01, 0.05)
+    assert runs["default"][0] == runs["backend tiny"][0] and np.array_equal(runs["default"][1], runs["backend tiny"][1])
+    assert runs["default"][0] < 0.8 * runs["1 cm"][0]
+    err, err_tight = cam_err(runs["default"][1], true), cam_err(runs["1 cm"][1], true)
+    assert err < err_tight + 0.005 and err < 0.5 * cam_err(drifted, true)

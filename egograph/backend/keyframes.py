@@ -136,6 +136,21 @@ def camera_noise(cfg: Config) -> TrajectoryNoise:
     return TrajectoryNoise(L.vio_prior_sigma_t, L.vio_prior_sigma_r, float(s[3]), float(s[0]), "open-loop VIO")
 
 
+def relinearize_thresholds(keys, rad: float, m: float) -> gtsam.ISAM2ThresholdMap:
+    """iSAM2's relinearization threshold per key symbol of the keyframe graph
+    (every variable is a Pose3, tangent ``[rotation, translation]``): a pose is
+    relinearized when its update turns it by more than ``rad`` or moves it by
+    more than ``m``. Rotations need the tight threshold (an error in a
+    camera's linearisation point acts over the metres to its objects);
+    translations do not, and on ``bench_backend.py``'s 3000 frames a 5 cm
+    translation threshold instead of 1 cm halves the p95 of an update."""
+    v = np.array([rad] * 3 + [m] * 3, dtype=np.float64)
+    out = gtsam.ISAM2ThresholdMap()
+    for c in dict.fromkeys(s for s in (keys.camera_symbol, keys.object_symbol, keys.motion_symbol) if s):
+        out.insert((c, v))
+    return out
+
+
 def _angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
@@ -429,7 +444,8 @@ class KeyframeSlamEstimator(KeyframeMemory):
 
     def _isam_params(self) -> gtsam.ISAM2Params:
         p = gtsam.ISAM2Params()
-        p.setRelinearizeThreshold(float(self.cfg.backend.relinearize_threshold))
+        p.setRelinearizeThreshold(relinearize_thresholds(self.keys, self.cfg.loops.relinearize_threshold_rad,
+                                                         self.cfg.loops.relinearize_threshold_m))
         p.relinearizeSkip = max(int(self.cfg.loops.relinearize_skip), 1)
         return p
 
