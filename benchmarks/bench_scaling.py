@@ -180,6 +180,18 @@ def tracker_run(n_frames: int, n_objects: int, seed: int = 0) -> dict:
             "rss_mb": round(rss_mb(), 1), "curve": assoc.tolist()}
 
 
+def length_ratio(runs: list[dict], key: str) -> dict | None:
+    """The median per-frame cost of the longest run over that of the 1000-frame
+    run (the shortest when there is none): issue 16's "1k vs 10k frames"."""
+    if len(runs) < 2:
+        return None
+    def med(r):
+        return r[key] if key == "median_ms" else r[key]["median_ms"]
+    base = next((r for r in runs if len(r["curve"]) == 1000), min(runs, key=lambda r: len(r["curve"])))
+    long_ = max(runs, key=lambda r: len(r["curve"]))
+    return {"short": len(base["curve"]), "long": len(long_["curve"]), "ratio": round(med(long_) / max(med(base), 1e-9), 3)}
+
+
 # --------------------------------------------------------------------------- main
 
 
@@ -251,9 +263,20 @@ def main(argv: list[str] | None = None) -> int:
         res["tracker_length"].append(r)
         a = r["association"]
         print(f"  {L:6d} frames: association median {a['median_ms']:7.2f} ms  flatness {a['flatness']:.2f}")
+    res["length_ratio"] = {"backend": length_ratio(res["backend_length"], "median_ms"),
+                           "association": length_ratio(res["tracker_length"], "association"),
+                           "tracker_step": length_ratio(res["tracker_length"], "step")}
+    lr = res["length_ratio"]
+    if lr["backend"] is not None:
+        print(f"per-frame median, {lr['backend']['long']} vs {lr['backend']['short']} frames (target <= 1.2): "
+              f"back end {lr['backend']['ratio']:.2f}, association {lr['association']['ratio']:.2f}, "
+              f"tracker step {lr['tracker_step']['ratio']:.2f}")
+    from egograph.output.atomic import atomic_path, atomic_write_text
+
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "scaling.json").write_text(json.dumps(res) + "\n")
-    _plot(res, args.out / "scaling.png")
+    atomic_write_text(args.out / "scaling.json", json.dumps(res) + "\n")
+    with atomic_path(args.out / "scaling.png", suffix=".png") as tmp:
+        _plot(res, tmp)
     print(f"wrote {args.out / 'scaling.json'} and {args.out / 'scaling.png'}")
     return 0
 
