@@ -119,6 +119,10 @@ class TrackerConfig:
     moving_hold_frames: int = 10  # frames a track stays "moving" after its last moving detection
     max_moving_extent_m: float = 0.6  # moving flags of detections / tracks longer than this are ignored (furniture)
     score_half_evidence: float = 5.0  # a track's confidence is E / (E + this), E = sum of its detections' confidences (AP ranking)
+    # graph modes on open-loop (drifting) input, where loop closure is on (docs/tracking.md): a track seen in
+    # fewer than confirm_hits frames leaves the map once it has gone confirm_window_frames unseen
+    confirm_hits: int = 2  # frames a track must be seen in to stay in the map (1: every track stays)
+    confirm_window_frames: int = 15  # ... counted from its last sighting
     # per-frame segmenters (issue 15, egograph/tracking/fragments.py, docs/tracking.md)
     split_merged: str = "split"  # a mask over two distinct tracks: "split" by their boxes | "drop" for the frame | "off"
     split_min_share: float = 0.25  # each track's box holds at least this share of the mask's points (exclusively)

@@ -78,6 +78,11 @@ class ObjectMapper:
 
             self.frontend = FrontEnd(cfg, intrinsics, source=source)
             self.tracker = make_tracker(cfg)
+            if self.mode != "heuristic" and cfg.pipeline.tracker == "egotrack3d":
+                from egograph.backend.keyframes import closure_enabled, with_input
+
+                if closure_enabled(with_input(cfg, meta)):  # drifting input: one-frame tracks are duplicates
+                    self.tracker.confirm_hits = int(cfg.tracker.confirm_hits)
         self.last_frame = -1
         self.final = None
         self.skipped_frames: list[tuple[int, str]] = []  # (frame index, reason) the tracker rejected

@@ -98,6 +98,9 @@ class FrameResult:
     merges: list[Merge]
     num_detections: int = 0
     timings_ms: dict[str, float] = field(default_factory=dict)
+    #: tracks that left the map unconfirmed this frame (``[tracker] confirm_hits``): the back end
+    #: keeps their landmarks out of what it publishes, re-identifies and fuses in hindsight
+    dropped: list[int] = field(default_factory=list)
 
 
 @dataclass

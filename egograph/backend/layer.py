@@ -83,6 +83,7 @@ class _Track:
     history: list = field(default_factory=list)  # (frame, key, moving) in time order
     first_frame: int = 0
     merged_into: int | None = None
+    dropped: bool = False  # left the tracker's map unconfirmed (FrameResult.dropped): no longer published
     pending_shape: tuple | None = None  # (frame, T_world_box, extent, X̂_t): the tracker's box of this frame
     # bounded layers, the current static segment's priors in the graph: its latest robust summaries
     # and ``base``, the combined (non-robust) prior the older ones were folded into
@@ -245,6 +246,9 @@ class ObjectLayer:
                 self._add_obs_frame(self.tracks[int(obs.track_id)].key, obs, t)
         for m in result.merges:
             self._merge(int(m.kept_id), int(m.removed_id), t, up)
+        for j in getattr(result, "dropped", None) or ():
+            if int(j) in self.tracks:
+                self.tracks[int(j)].dropped = True
         self._take_shapes(result, t, up.observed_tracks | {k for k, _ in up.merged})
         if self._retire_due:
             self._retire(t, up)
@@ -417,7 +421,8 @@ class ObjectLayer:
 
     # ------------------------------------------------------------- queries
     def alive_tracks(self) -> list[int]:
-        return [j for j, tr in self.tracks.items() if tr.merged_into is None]
+        """The tracks the map still holds: neither merged away nor dropped unconfirmed."""
+        return [j for j, tr in self.tracks.items() if tr.merged_into is None and not tr.dropped]
 
     def current_key(self, track_id: int) -> int:
         return self.tracks[self.resolve(track_id)].key

@@ -137,6 +137,12 @@ class Tracker:
         self._obs_info: dict[int, float] = {}
         self._fusion_streak: dict[tuple[int, int], int] = {}  # (young, older) -> consecutive pose-consistent checks
         self._chi2: float | None = None
+        #: ids of the tracks that left the map unconfirmed (:meth:`_drop_unconfirmed`), in order
+        self.unconfirmed: list[int] = []
+        #: frames a track must be seen in to stay in the map; 1 (every track stays, the paper's tracker)
+        #: unless :class:`~egograph.mapper.ObjectMapper` sets ``[tracker] confirm_hits`` (graph modes on
+        #: open-loop input)
+        self.confirm_hits = 1
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -356,6 +362,7 @@ class Tracker:
             if merges:
                 observations = self._remap_observations(observations, frame)
         timings["merging"] = (self.clock() - t2) * 1e3
+        dropped = self._drop_unconfirmed(fi)
 
         self._steps += 1
         self._last_frame = fi
@@ -369,7 +376,30 @@ class Tracker:
             merges=merges,
             num_detections=len(detections),
             timings_ms=timings,
+            dropped=dropped,
         )
+
+    def _drop_unconfirmed(self, frame_index: int) -> list[int]:
+        """Track confirmation: a track seen in fewer than :attr:`confirm_hits`
+        frames leaves the map once ``confirm_window_frames`` have passed since
+        its last sighting. Under drift a detection the association failed on
+        once (a partial view, a camera the graph's correction moved) starts a
+        track that never sees another: on eight 1200-frame drift sequences 47
+        of the 49 tracks seen in one frame were a second track of an object
+        already in the map. The back end keeps its landmark but no longer
+        publishes it (``FrameResult.dropped``). Returns the ids dropped this frame."""
+        h = int(getattr(self, "confirm_hits", 1))  # (a tracker restored from an older checkpoint has none)
+        if h <= 1:
+            return []
+        last = frame_index - int(self.cfg.tracker.confirm_window_frames)
+        gone = [i for i, t in self.tracks.items()
+                if t.last_seen < last and len(t.seen_frames) < h]
+        for i in gone:
+            del self.tracks[i]
+            self._obs_info.pop(i, None)
+        if gone:
+            self.unconfirmed = getattr(self, "unconfirmed", []) + gone
+        return gone
 
     # ------------------------------------------------- per-frame segmenters (fragments.py)
     @property
