@@ -214,7 +214,7 @@ def test_the_keyframe_graph_relinearizes_by_its_own_thresholds():
     """[loops] relinearize_threshold_rad / _m, not [backend] relinearize_threshold (the
     fixed-lag window's), decide which poses the keyframe graph relinearizes: the default 5 cm
     translation threshold relinearizes far fewer than 1 cm (on bench_backend's 3000 frames
-    p95 34 -> 19 ms per frame) and finds the same cameras."""
+    p95 35 -> 18 ms per frame) and finds the same cameras."""
     pb = laps(600)
     true = pb.T_world_camera_true
     drifted = np.array([r.T_world_camera for r in pb.results])
