@@ -209,6 +209,7 @@ def _plot(res: dict, path: Path) -> None:
     ax[0].plot(objs, [r["step"]["median_ms"] for r in res["tracker_objects"]], "s--", label="tracker step median")
     ax[0].set(xscale="log", yscale="log", xlabel="objects in the map", ylabel="ms per frame", title="cost vs objects")
     ax[0].set_xticks(objs, [str(o) for o in objs])
+    ax[0].xaxis.set_minor_locator(matplotlib.ticker.NullLocator())  # only the swept counts on the axis
     ax[0].legend(fontsize=8)
     for key, a, title in (("backend_length", ax[1], "back end (online) per frame"),
                           ("tracker_length", ax[2], "association per frame")):
