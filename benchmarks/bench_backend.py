@@ -274,8 +274,9 @@ def main() -> int:
         return main_sequence(args)
     args.frames = args.frames or 3000
     if args.mode:
-        res = run_mode(args.mode, args.frames, args.seed, args.pose_source, _overrides(args.set or []))
-        res["overrides"] = _overrides(args.set or [])
+        overrides = _overrides(args.set or [])
+        res = run_mode(args.mode, args.frames, args.seed, args.pose_source, overrides)
+        res["overrides"] = overrides
         print(json.dumps(res) if args.json else json.dumps(res, indent=2))
         return 0
     rows = []

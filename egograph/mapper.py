@@ -67,6 +67,11 @@ class ObjectMapper:
         check_config(cfg)
         self.config = cfg
         self.mode = cfg.pipeline.mode
+        inputs = None  # the config with what the input poses are worth resolved (meta.json pose_source)
+        if self.mode != "heuristic":
+            from egograph.backend.keyframes import closure_enabled, with_input
+
+            inputs = with_input(cfg, meta)
         if cfg.pipeline.variant == "sparse":
             from egograph.sparse.frontend import SparseFrontEnd
             from egograph.sparse.tracker import SparseTracker
@@ -78,21 +83,17 @@ class ObjectMapper:
 
             self.frontend = FrontEnd(cfg, intrinsics, source=source)
             self.tracker = make_tracker(cfg)
-            if self.mode != "heuristic" and cfg.pipeline.tracker == "egotrack3d":
-                from egograph.backend.keyframes import closure_enabled, with_input
-
-                if closure_enabled(with_input(cfg, meta)):  # drifting input: one-frame tracks are duplicates
-                    self.tracker.confirm_hits = int(cfg.tracker.confirm_hits)
+            if inputs is not None and cfg.pipeline.tracker == "egotrack3d" and closure_enabled(inputs):
+                # drifting input: a track seen in one frame is nearly always a duplicate (docs/tracking.md)
+                self.tracker.confirm_hits = int(cfg.tracker.confirm_hits)
         self.last_frame = -1
         self.final = None
         self.skipped_frames: list[tuple[int, str]] = []  # (frame index, reason) the tracker rejected
         self.estimator = None
-        if self.mode != "heuristic":
+        if inputs is not None:
             from egograph.backend import make_estimator
-            from egograph.backend.keyframes import with_input
 
-            # what the input poses are worth (meta.json pose_source) picks the camera noise
-            self.estimator = make_estimator(self.mode, with_input(cfg, meta))
+            self.estimator = make_estimator(self.mode, inputs)  # the input's pose source picks the camera noise
 
     def localise(self, frame: Frame) -> Frame:
         """``frame`` with the camera the front end should lift it with: the
